@@ -1,0 +1,122 @@
+"""Locating and initialising petsc4py.
+
+Debian's ``python3-petsc4py`` installs the module under
+``/usr/lib/petscdir/petsc<ver>/<arch>/lib/python3/dist-packages`` and adds it to
+``sys.path`` through a ``.pth`` file that expects ``/usr/lib/petsc`` (made only by
+``petsc-dev``) or ``$PETSC_DIR``. Without either, ``import petsc4py`` fails. We look
+for that directory ourselves so that ``import ncdtruss`` works without the user
+exporting anything. A petsc4py that is importable already (conda, pip, a newer
+Debian) is always preferred.
+
+PETSc reads its options database when it is initialised, so the command line
+(``-ncd_snes_monitor`` ...) must reach ``petsc4py.init`` before the first
+``from petsc4py import PETSc``. The library therefore never imports PETSc at
+import time; :func:`get_petsc` does, once.
+"""
+from __future__ import annotations
+
+import glob
+import os
+import sys
+
+_PETSC = None
+
+
+def _debian_candidates():
+    pats = [
+        "/usr/lib/petscdir/petsc*/*-real/lib/python3/dist-packages",
+        "/usr/lib/petscdir/petsc*/*/lib/python3/dist-packages",
+    ]
+    seen = []
+    for pat in pats:
+        for d in sorted(glob.glob(pat), reverse=True):
+            if d not in seen and os.path.isdir(os.path.join(d, "petsc4py")):
+                seen.append(d)
+    return seen
+
+
+def import_petsc4py():
+    """Import and return the ``petsc4py`` package (not yet initialised)."""
+    try:
+        import petsc4py  # noqa: F401
+        return petsc4py
+    except ImportError:
+        pass
+    for d in _debian_candidates():
+        if d not in sys.path:
+            sys.path.append(d)
+        # petsc4py finds its PETSc through PETSC_DIR when it is not configured
+        os.environ.setdefault("PETSC_DIR", os.path.dirname(os.path.dirname(os.path.dirname(d))))
+        try:
+            import petsc4py  # noqa: F401
+            return petsc4py
+        except ImportError:
+            continue
+    raise ImportError(
+        "ncdtruss needs petsc4py. On Debian/Ubuntu: apt-get install python3-petsc4py "
+        "python3-mpi4py (or run `make setup`); elsewhere install petsc4py from conda-forge "
+        "or pip and make sure it imports."
+    )
+
+
+def init_petsc(argv=None):
+    """Initialise PETSc with ``argv`` (PETSc options) and return the PETSc module.
+
+    Only the first call passes options; later calls return the same module. Options
+    given after initialisation can still be inserted with ``PETSc.Options()``.
+    """
+    global _PETSC
+    if _PETSC is not None:
+        if argv:
+            opts = _PETSC.Options()
+            for k, v in parse_petsc_args(argv).items():
+                opts[k] = v
+        return _PETSC
+    petsc4py = import_petsc4py()
+    args = [sys.argv[0] if sys.argv else "ncdtruss"] + list(argv or [])
+    petsc4py.init(args)
+    from petsc4py import PETSc
+
+    _PETSC = PETSc
+    return PETSc
+
+
+def get_petsc():
+    return init_petsc(None)
+
+
+def parse_petsc_args(argv):
+    """``['-a', '1', '-b']`` -> ``{'a': '1', 'b': ''}`` (option names without dash)."""
+    out = {}
+    i = 0
+    argv = list(argv)
+    while i < len(argv):
+        tok = argv[i]
+        if tok.startswith("-") and not _is_number(tok):
+            name = tok.lstrip("-")
+            val = ""
+            if i + 1 < len(argv) and (not argv[i + 1].startswith("-") or _is_number(argv[i + 1])):
+                val = argv[i + 1]
+                i += 1
+            out[name] = val
+        i += 1
+    return out
+
+
+def _is_number(s):
+    try:
+        float(s)
+        return True
+    except ValueError:
+        return False
+
+
+def has_coo():
+    """COO assembly (Mat.setPreallocationCOO/setValuesCOO) exists from petsc4py 3.23.5."""
+    PETSc = get_petsc()
+    return hasattr(PETSc.Mat, "setPreallocationCOO") and hasattr(PETSc.Mat, "setValuesCOO")
+
+
+def petsc_version():
+    PETSc = get_petsc()
+    return ".".join(str(v) for v in PETSc.Sys.getVersion())

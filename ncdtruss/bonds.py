@@ -1,0 +1,127 @@
+"""Bonds and the periodic neighbour search (paper section 2.2, eq 2–3, 13).
+
+A bond is (I, J, s): it joins particle I to the image of particle J shifted by ``s L``
+in x, s ∈ {−1, 0, 1}, with rest length d0. Bonds are kept as arrays with I < J. The
+bond vector is ``r = x_J + s L e1 − x_I``.
+
+The search is a k-d tree with a periodic box in x (``scipy.spatial.cKDTree`` with
+``boxsize``), y padded so that it never wraps: O(n log n), never all pairs. Because
+R < L/2 (checked), each pair has at most one image within R.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .errors import InputError
+
+
+def interaction_radius(connectivity: float, ax: float, ay: float) -> float:
+    """R = C sqrt(ax² + ay²) (eq 2, "proportional to the diagonal of the cell")."""
+    return float(connectivity) * float(np.hypot(ax, ay))
+
+
+def check_radius(radius: float, period: float) -> None:
+    if not radius < period / 2:
+        raise InputError(
+            f"interaction radius R = {radius:.6g} must be below half the period L/2 = {period / 2:.6g} "
+            "(a pair would see two images of each other); use more cells in x (specimen.nx) or a "
+            "smaller specimen.connectivity"
+        )
+
+
+@dataclass
+class Bonds:
+    """A bond set as arrays of length b.
+
+    i, j  : int64, particle indices with i < j
+    shift : int64, periodic image of j (−1, 0, 1)
+    d0    : float, rest length
+    born  : int64, index of the state after which the bond was created (0 = initial)
+    """
+
+    i: np.ndarray
+    j: np.ndarray
+    shift: np.ndarray
+    d0: np.ndarray
+    born: np.ndarray = field(default=None)
+
+    def __post_init__(self):
+        self.i = np.asarray(self.i, dtype=np.int64)
+        self.j = np.asarray(self.j, dtype=np.int64)
+        self.shift = np.asarray(self.shift, dtype=np.int64)
+        self.d0 = np.asarray(self.d0, dtype=float)
+        if self.born is None:
+            self.born = np.zeros(len(self.i), dtype=np.int64)
+        else:
+            self.born = np.asarray(self.born, dtype=np.int64)
+
+    def __len__(self):
+        return len(self.i)
+
+    def keys(self, n: int) -> np.ndarray:
+        return pair_keys(self.i, self.j, self.shift, n)
+
+    def take(self, mask_or_index) -> "Bonds":
+        return Bonds(self.i[mask_or_index], self.j[mask_or_index], self.shift[mask_or_index],
+                     self.d0[mask_or_index], self.born[mask_or_index])
+
+    def concat(self, other: "Bonds") -> "Bonds":
+        return Bonds(np.concatenate([self.i, other.i]), np.concatenate([self.j, other.j]),
+                     np.concatenate([self.shift, other.shift]), np.concatenate([self.d0, other.d0]),
+                     np.concatenate([self.born, other.born]))
+
+    def copy(self) -> "Bonds":
+        return self.take(slice(None))
+
+
+def pair_keys(i, j, shift, n: int) -> np.ndarray:
+    """A unique int64 per (i < j, shift) pair, for set operations."""
+    return (np.asarray(i, np.int64) * n + np.asarray(j, np.int64)) * 3 + (np.asarray(shift, np.int64) + 1)
+
+
+def bond_vectors(x: np.ndarray, period: float, i, j, shift) -> np.ndarray:
+    """r = x_J + s L e1 − x_I, shape (b, 2)."""
+    r = x[j] - x[i]
+    r[:, 0] += shift * period
+    return r
+
+
+def pairs_within(x: np.ndarray, period: float, radius: float):
+    """All pairs (i < j, shift) whose nearest image is within ``radius``.
+
+    Returns (i, j, shift, d) arrays. x may hold unwrapped coordinates.
+    """
+    n = len(x)
+    if n < 2:
+        e = np.zeros(0, np.int64)
+        return e, e, e, np.zeros(0)
+    xw = np.mod(x[:, 0], period)
+    xw[xw >= period] -= period
+    y = x[:, 1] - x[:, 1].min()
+    ybox = float(y.max()) + 2.0 * radius + 1.0
+    tree = cKDTree(np.column_stack([xw, y]), boxsize=[period, ybox])
+    pairs = tree.query_pairs(radius * (1 + 1e-12), output_type="ndarray")
+    if len(pairs) == 0:
+        e = np.zeros(0, np.int64)
+        return e, e, e, np.zeros(0)
+    i = pairs[:, 0].astype(np.int64)
+    j = pairs[:, 1].astype(np.int64)
+    swap = i > j
+    i[swap], j[swap] = j[swap], i[swap].copy()
+    dx = x[j, 0] - x[i, 0]
+    shift = -np.rint(dx / period).astype(np.int64)
+    r = bond_vectors(x, period, i, j, shift)
+    d = np.hypot(r[:, 0], r[:, 1])
+    keep = d <= radius
+    order = np.lexsort((shift[keep], j[keep], i[keep]))
+    return i[keep][order], j[keep][order], shift[keep][order], d[keep][order]
+
+
+def initial_bonds(x: np.ndarray, period: float, radius: float) -> Bonds:
+    """Every pair with d ≤ R, stress free (d0 = d) (eq 10, 13)."""
+    check_radius(radius, period)
+    i, j, s, d = pairs_within(x, period, radius)
+    return Bonds(i, j, s, d.copy())

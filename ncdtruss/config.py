@@ -1,0 +1,243 @@
+"""Configuration: TOML files mapped onto typed dataclasses with the paper's defaults.
+
+Every key is typed and range-checked; an unknown key or a bad value raises
+:class:`~ncdtruss.errors.InputError` naming the key (``load.increments``) and what is
+allowed, with the nearest valid key suggested for a misspelling.
+
+Defaults (MODEL §5): λ = 0.5, C = 1.1, c0 = 1, ax = ay = 1, 10 × 10 cells, stress
+control 0 → σ_c → 0 with σ_c = −0.015 c0/ax and 100 increments per branch, scheme
+``relaxed``, S = 0.005.
+"""
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import sys
+from dataclasses import dataclass, field
+from typing import List, Optional
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+from .errors import InputError
+
+SCHEMES = ("staggered", "relaxed")
+CONTROLS = ("stress", "strain")
+REATTACH = ("immediate", "after_leaving")
+STRESS_UNITS = ("raw", "normalized")
+
+
+@dataclass
+class SpecimenConfig:
+    """The specimen (MODEL §1–2)."""
+    nx: int = 10                 # cells in x (periodic direction)
+    ny: int = 10                 # cells in y (loading direction)
+    ax: float = 1.0              # cell width
+    ay: float = 1.0              # cell height
+    disorder: float = 0.5        # λ in [0, 1]
+    connectivity: float = 1.1    # C: R = C sqrt(ax² + ay²)
+    seed: int = 0                # seed of the position draws
+    positions: str = ""          # CSV/NPZ file of particle positions instead of generating
+
+
+@dataclass
+class MaterialConfig:
+    c0: float = 1.0              # bond stiffness EA (force units)
+    detach_strain: float = 0.005  # S: a bond with strain above S detaches
+
+
+@dataclass
+class LoadConfig:
+    control: str = "stress"      # "stress" (the paper's) or "strain"
+    targets: Optional[List[float]] = None  # load history; default by control
+    increments: int = 100        # increments per branch of the history
+    stress_units: str = "raw"    # stress targets in c0/ax ("raw") or in V_f E ("normalized")
+
+    def resolved_targets(self) -> List[float]:
+        if self.targets is not None:
+            return list(self.targets)
+        return [0.0, -0.015, 0.0] if self.control == "stress" else [0.0, -0.03, 0.0]
+
+
+@dataclass
+class SchemeConfig:
+    name: str = "relaxed"        # "staggered" (the paper's) or "relaxed"
+    reattach: str = "immediate"  # "immediate" (literal eq 17) or "after_leaving"
+    max_rounds: int = 10000      # bound on update rounds at one load (relaxed)
+
+
+@dataclass
+class SolverConfig:
+    max_halvings: int = 6        # load-step halvings before the continuation
+    runaway_strain: float = 0.1  # |ε22| above this along a flow ends the run as runaway
+    continuation_steps: int = 20000  # bound on damped descent steps at one load
+
+
+@dataclass
+class OutputConfig:
+    dir: str = "output/run"      # where records go (overridden by -o)
+
+
+@dataclass
+class Config:
+    specimen: SpecimenConfig = field(default_factory=SpecimenConfig)
+    material: MaterialConfig = field(default_factory=MaterialConfig)
+    load: LoadConfig = field(default_factory=LoadConfig)
+    scheme: SchemeConfig = field(default_factory=SchemeConfig)
+    solver: SolverConfig = field(default_factory=SolverConfig)
+    output: OutputConfig = field(default_factory=OutputConfig)
+
+    def validate(self) -> "Config":
+        s, m, ld, sc, so = self.specimen, self.material, self.load, self.scheme, self.solver
+        _check(s.nx >= 2, "specimen.nx", s.nx, "an integer >= 2 (and large enough that R < L/2)")
+        _check(s.ny >= 2, "specimen.ny", s.ny, "an integer >= 2")
+        _check(s.ax > 0 and math.isfinite(s.ax), "specimen.ax", s.ax, "a positive number")
+        _check(s.ay > 0 and math.isfinite(s.ay), "specimen.ay", s.ay, "a positive number")
+        _check(0.0 <= s.disorder <= 1.0, "specimen.disorder", s.disorder, "a number in [0, 1]")
+        _check(s.connectivity > 0 and math.isfinite(s.connectivity), "specimen.connectivity",
+               s.connectivity, "a positive number")
+        radius = s.connectivity * math.hypot(s.ax, s.ay)
+        if not s.positions:
+            _check(radius < s.nx * s.ax / 2, "specimen.nx", s.nx,
+                   f"enough cells that R = {radius:.4g} < L/2 = nx*ax/2, i.e. nx > {2 * radius / s.ax:.4g}")
+        _check(m.c0 > 0 and math.isfinite(m.c0), "material.c0", m.c0, "a positive number")
+        _check(m.detach_strain > 0 and math.isfinite(m.detach_strain), "material.detach_strain",
+               m.detach_strain, "a positive number")
+        _check(ld.control in CONTROLS, "load.control", ld.control, f"one of {CONTROLS}")
+        _check(ld.stress_units in STRESS_UNITS, "load.stress_units", ld.stress_units, f"one of {STRESS_UNITS}")
+        _check(ld.increments >= 1, "load.increments", ld.increments, "an integer >= 1")
+        t = ld.resolved_targets()
+        _check(len(t) >= 2, "load.targets", t, "a list of at least two load levels, starting at 0")
+        _check(all(math.isfinite(v) for v in t), "load.targets", t, "finite numbers")
+        _check(t[0] == 0.0, "load.targets", t, "a history that starts at 0 (the stress-free state)")
+        _check(all(a != b for a, b in zip(t, t[1:])), "load.targets", t,
+               "successive targets that differ (each branch must move the load)")
+        _check(sc.name in SCHEMES, "scheme.name", sc.name, f"one of {SCHEMES}")
+        _check(sc.reattach in REATTACH, "scheme.reattach", sc.reattach, f"one of {REATTACH}")
+        _check(sc.max_rounds >= 1, "scheme.max_rounds", sc.max_rounds, "an integer >= 1")
+        _check(so.max_halvings >= 0, "solver.max_halvings", so.max_halvings, "an integer >= 0")
+        _check(so.runaway_strain > 0, "solver.runaway_strain", so.runaway_strain, "a positive number")
+        _check(so.continuation_steps >= 0, "solver.continuation_steps", so.continuation_steps, "an integer >= 0")
+        return self
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["load"]["targets"] = self.load.resolved_targets()
+        return d
+
+    def to_toml(self) -> str:
+        lines = ["# ncdtruss configuration (written by ncdtruss; `ncdtruss run THIS_FILE` repeats the run)"]
+        for sec, vals in self.to_dict().items():
+            lines.append(f"\n[{sec}]")
+            for k, v in vals.items():
+                lines.append(f"{k} = {_toml_value(v)}")
+        return "\n".join(lines) + "\n"
+
+
+def _toml_value(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return str(v)
+
+
+def _check(ok, key, value, allowed):
+    if not ok:
+        raise InputError(f"{key} = {value!r} is not allowed: expected {allowed}")
+
+
+def _sections():
+    return {f.name: f.type for f in dataclasses.fields(Config)}
+
+
+def _section_classes():
+    return {"specimen": SpecimenConfig, "material": MaterialConfig, "load": LoadConfig,
+            "scheme": SchemeConfig, "solver": SolverConfig, "output": OutputConfig}
+
+
+def _suggest(name, options):
+    m = difflib.get_close_matches(name, list(options), n=1, cutoff=0.5)
+    return f"; did you mean {m[0]!r}?" if m else f"; valid keys: {', '.join(options)}"
+
+
+def _coerce(key, value, ftype):
+    """Convert a TOML/CLI value to the field's type, or raise naming the key."""
+    t = str(ftype)
+    try:
+        if t in ("int", "<class 'int'>"):
+            if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
+                raise ValueError
+            if isinstance(value, str):
+                value = int(value)
+            return int(value)
+        if t in ("float", "<class 'float'>"):
+            if isinstance(value, bool):
+                raise ValueError
+            return float(value)
+        if t in ("str", "<class 'str'>"):
+            if not isinstance(value, str):
+                raise ValueError
+            return value
+        if "List[float]" in t:
+            if isinstance(value, str):
+                value = [float(v) for v in value.strip("[]").split(",") if v.strip()]
+            if not isinstance(value, (list, tuple)) or any(isinstance(v, bool) for v in value):
+                raise ValueError
+            return [float(v) for v in value]
+    except (TypeError, ValueError):
+        pass
+    else:
+        return value
+    kind = {"int": "an integer", "float": "a number", "str": "a string"}.get(
+        t.replace("<class '", "").replace("'>", ""), "a list of numbers")
+    raise InputError(f"{key} = {value!r} is not allowed: expected {kind}")
+
+
+def from_dict(data: dict, base: Optional[Config] = None, source: str = "configuration") -> Config:
+    cfg = base if base is not None else Config()
+    classes = _section_classes()
+    for sec, vals in data.items():
+        if sec not in classes:
+            raise InputError(f"{source}: unknown section [{sec}]{_suggest(sec, classes)}")
+        if not isinstance(vals, dict):
+            raise InputError(f"{source}: [{sec}] must be a table of keys")
+        obj = getattr(cfg, sec)
+        fields = {f.name: f.type for f in dataclasses.fields(classes[sec])}
+        for k, v in vals.items():
+            if k not in fields:
+                raise InputError(f"{source}: unknown key {sec}.{k}{_suggest(k, fields)}")
+            setattr(obj, k, _coerce(f"{sec}.{k}", v, fields[k]))
+    return cfg
+
+
+def load(path: Optional[str] = None, overrides: Optional[List[str]] = None) -> Config:
+    """Read a TOML file (or the defaults), apply ``section.key=value`` overrides, validate."""
+    cfg = Config()
+    if path:
+        try:
+            with open(path, "rb") as fh:
+                data = tomllib.load(fh)
+        except FileNotFoundError:
+            raise InputError(f"configuration file {path!r}: no such file") from None
+        except tomllib.TOMLDecodeError as e:
+            raise InputError(f"configuration file {path!r}: not valid TOML ({e})") from None
+        cfg = from_dict(data, cfg, source=path)
+    for item in overrides or []:
+        if "=" not in item or "." not in item.split("=", 1)[0]:
+            raise InputError(f"--set {item!r}: expected section.key=value, e.g. specimen.disorder=0.3")
+        key, raw = item.split("=", 1)
+        sec, k = key.strip().split(".", 1)
+        try:
+            value = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw  # bare strings: scheme.name=staggered
+        cfg = from_dict({sec: {k: value}}, cfg, source="--set")
+    return cfg.validate()

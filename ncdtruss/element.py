@@ -1,0 +1,88 @@
+"""Truss element kernels (paper eq 4, 19–25; MODEL §3), vectorised over all bonds.
+
+For a bond (I, J, s) with rest length d0 and bond vector r = x_J + s L e1 − x_I:
+
+    d = |r|,  n = r / d,  f = c0 (d − d0) / d0            (tension positive)
+    energy  = (c0 / 2 d0) (d − d0)²
+
+The element unknowns are q_e = (x_I, y_I, x_J, y_J, L): r = B q_e + const with
+B = [−I  I  s e1] (2 × 5), so the period L enters exactly like a displacement of J
+scaled by s. With the 2 × 2 bond stiffness
+
+    K2 = (c0 / d0) n nᵀ + (f / d) (I − n nᵀ)
+
+the internal force is Bᵀ (f n) and the tangent is Bᵀ K2 B. Its upper-left 4 × 4 block
+is eq 19, k = (c0/d0) G + (f/d)(AᵀA − G) with G = (nA)ᵀ(nA), A = [−I I]; the last row
+and column are the bond's coupling to the period (MODEL §4).
+
+All functions take arrays of length b and return arrays with a leading bond axis.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .bonds import bond_vectors
+
+
+def geometry(x, period, i, j, shift):
+    """Bond vectors r (b, 2), lengths d (b,), unit vectors n (b, 2)."""
+    r = bond_vectors(x, period, i, j, shift)
+    d = np.hypot(r[:, 0], r[:, 1])
+    n = r / d[:, None]
+    return r, d, n
+
+
+def axial_force(d, d0, c0=1.0):
+    """f = c0 (d − d0)/d0, tension positive (eq 4 below detachment)."""
+    return c0 * (d - d0) / d0
+
+
+def strain(d, d0):
+    return (d - d0) / d0
+
+
+def energy(d, d0, c0=1.0):
+    """Bond energies (c0 / 2 d0) (d − d0)², shape (b,)."""
+    return 0.5 * c0 * (d - d0) ** 2 / d0
+
+
+def element_forces(n, f, shift):
+    """Element internal force vectors on (x_I, y_I, x_J, y_J, L), shape (b, 5)."""
+    fn = f[:, None] * n
+    out = np.empty((len(f), 5))
+    out[:, 0:2] = -fn
+    out[:, 2:4] = fn
+    out[:, 4] = shift * fn[:, 0]
+    return out
+
+
+def bond_stiffness(n, d, d0, f, c0=1.0):
+    """K2 = (c0/d0) n nᵀ + (f/d)(I − n nᵀ), shape (b, 2, 2)."""
+    nn = n[:, :, None] * n[:, None, :]
+    km = (c0 / d0)[:, None, None] * nn if np.ndim(d0) else (c0 / d0) * nn
+    kg = (f / d)[:, None, None] * (np.eye(2)[None] - nn)
+    return km + kg
+
+
+def element_tangents(n, d, d0, f, shift, c0=1.0):
+    """Element tangents on (x_I, y_I, x_J, y_J, L), shape (b, 5, 5), = Bᵀ K2 B."""
+    k2 = bond_stiffness(n, d, d0, f, c0)
+    s = shift.astype(float)
+    ke = np.empty((len(d), 5, 5))
+    ke[:, 0:2, 0:2] = k2
+    ke[:, 0:2, 2:4] = -k2
+    ke[:, 2:4, 0:2] = -k2
+    ke[:, 2:4, 2:4] = k2
+    col = k2[:, :, 0] * s[:, None]          # K2 · (s e1)
+    ke[:, 0:2, 4] = -col
+    ke[:, 2:4, 4] = col
+    ke[:, 4, 0:2] = -col
+    ke[:, 4, 2:4] = col
+    ke[:, 4, 4] = k2[:, 0, 0] * s * s
+    return ke
+
+
+def tangent_eq19(n, d, d0, f, c0=1.0):
+    """The paper's 4 × 4 local stiffness (eq 19) on (x_I, y_I, x_J, y_J), shape (b, 4, 4)."""
+    zero = np.zeros(len(d), dtype=np.int64)
+    return element_tangents(n, d, d0, f, zero, c0)[:, :4, :4]

@@ -1,0 +1,114 @@
+"""Writing and reading a run's records.
+
+A run directory holds:
+
+* ``records.csv``  — one row per equilibrium state, named columns; a ``#`` header block
+  gives each column's unit and meaning;
+* ``events.csv``   — the attach/detach log (state, load, kind, i, j, shift, d, d0);
+* ``summary.json`` — outcome, initial moduli, counts, residual strains, energies, timing;
+* ``config.toml``  — the configuration used (``ncdtruss run DIR/config.toml`` repeats it);
+* ``positions.csv`` — the initial particle positions (so the run is reproducible from
+  the folder alone, whatever generated the specimen).
+
+Every file is written to a temporary name and renamed, so an interrupted run never
+leaves a half-written file.
+"""
+from __future__ import annotations
+
+import io as _io
+import json
+import os
+import tempfile
+
+import numpy as np
+
+from .run import COLUMNS, EVENT_COLUMNS, Result
+
+
+def atomic_write(path: str, text: str) -> None:
+    d = os.path.dirname(os.path.abspath(path))
+    os.makedirs(d, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=d, prefix="." + os.path.basename(path) + ".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def records_csv(records: dict) -> str:
+    buf = _io.StringIO()
+    buf.write("# ncdtruss records: one row per equilibrium state\n")
+    for name, unit, desc in COLUMNS:
+        buf.write(f"# {name} [{unit}]: {desc}\n")
+    names = [c[0] for c in COLUMNS]
+    buf.write(",".join(names) + "\n")
+    n = len(records[names[0]]) if names[0] in records else 0
+    cols = [records[c] for c in names]
+    for k in range(n):
+        buf.write(",".join(_fmt(c[k]) for c in cols) + "\n")
+    return buf.getvalue()
+
+
+def events_csv(events: dict) -> str:
+    buf = _io.StringIO()
+    buf.write("# ncdtruss event log: kind = detach | attach; bond (i, j, shift) joins i to j + shift*L;\n")
+    buf.write("# d = length at the event, d0 = rest length (the new one for an attachment)\n")
+    buf.write(",".join(EVENT_COLUMNS) + "\n")
+    n = len(events["state"])
+    for k in range(n):
+        buf.write(",".join(_fmt(events[c][k]) for c in EVENT_COLUMNS) + "\n")
+    return buf.getvalue()
+
+
+def _fmt(v):
+    if isinstance(v, (float, np.floating)):
+        return repr(float(v))
+    if isinstance(v, (np.integer,)):
+        return str(int(v))
+    return str(v)
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, (np.floating, float)):
+        f = float(obj)
+        return f if np.isfinite(f) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
+def write_run(result: Result, outdir: str, cfg=None) -> None:
+    os.makedirs(outdir, exist_ok=True)
+    atomic_write(os.path.join(outdir, "records.csv"), records_csv(result.records))
+    atomic_write(os.path.join(outdir, "events.csv"), events_csv(result.events))
+    if result.specimen is not None:
+        buf = _io.StringIO()
+        np.savetxt(buf, result.specimen.positions, delimiter=",", header="x,y", comments="", fmt="%.17g")
+        atomic_write(os.path.join(outdir, "positions.csv"), buf.getvalue())
+    if cfg is not None:
+        atomic_write(os.path.join(outdir, "config.toml"), cfg.to_toml())
+    atomic_write(os.path.join(outdir, "summary.json"), json.dumps(_jsonable(result.summary), indent=2) + "\n")
+
+
+def read_records(path: str) -> dict:
+    """records.csv (or a run directory) → dict of arrays."""
+    if os.path.isdir(path):
+        path = os.path.join(path, "records.csv")
+    data = np.genfromtxt(path, delimiter=",", names=True, comments="#", dtype=float)
+    data = np.atleast_1d(data)
+    return {name: data[name] for name in data.dtype.names}
+
+
+def read_summary(path: str) -> dict:
+    if os.path.isdir(path):
+        path = os.path.join(path, "summary.json")
+    with open(path) as fh:
+        return json.load(fh)

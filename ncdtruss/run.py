@@ -1,0 +1,450 @@
+"""One specimen through a load history (paper section 3.2 and 4; MODEL §4–6).
+
+Each increment: (1) the elastic equilibrium of the frozen bond set at the new load
+(stage one), (2) the attach–detach update with positions held (stage two). Schemes:
+
+* ``staggered`` (the paper): one update per increment;
+* ``relaxed``: after an update that changed anything, re-solve at the same load and
+  update again until nothing changes (an avalanche), then go on.
+
+When Newton finds no equilibrium at the next load, the increment is halved (up to
+``solver.max_halvings`` times). If the smallest step still fails, the frozen bond set
+has passed a limit point: we follow a path that lowers the dead-load potential
+U − F ȳ_top at that load (F = σL frozen at the start of each damped step; under strain
+control just U), applying the attach/detach rules along it. It ends at an equilibrium
+with no pending event (the run goes on), or the strain passes
+``solver.runaway_strain`` (outcome ``runaway``, a result of the model), or the step
+budget runs out (``solver_failure``). A load with no path to the bottom is a
+``mechanism``.
+
+Every converged equilibrium is one record (MODEL §6).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .attach_detach import update as ad_update
+from .bonds import Bonds, initial_bonds, interaction_radius
+from .config import Config
+from .solver import Equilibrium, initial_moduli
+from .specimen import Specimen, generate, read_positions
+
+OUTCOMES = ("completed", "runaway", "mechanism", "solver_failure", "interrupted")
+
+# (name, unit, description) of every record column, in order
+COLUMNS = [
+    ("state", "-", "index of the equilibrium state"),
+    ("branch", "-", "branch of the load history (0 = first)"),
+    ("increment", "-", "increment within the branch"),
+    ("round", "-", "update round at this load (relaxed scheme; 0 = first solve)"),
+    ("load", "c0/ax or -", "load parameter: sigma22 target (stress control) or eps22 target (strain control)"),
+    ("sigma22", "c0/ax", "macro true stress F/L"),
+    ("sigma22_norm", "V_f E", "sigma22 normalized by V_f E (MODEL 7)"),
+    ("F", "c0", "total vertical force on the top row"),
+    ("L", "ax", "period"),
+    ("H", "ay", "mean top y - mean bottom y"),
+    ("eps11", "-", "ln(L/L0)"),
+    ("eps22", "-", "ln(H/H0)"),
+    ("eps11_eng", "-", "L/L0 - 1"),
+    ("eps22_eng", "-", "H/H0 - 1"),
+    ("bonds", "-", "number of bonds M in this equilibrium"),
+    ("rattlers", "-", "particles out of the solve"),
+    ("detachments", "-", "cumulative detachments before this state"),
+    ("attachments", "-", "cumulative attachments before this state"),
+    ("U", "c0 ax", "elastic energy"),
+    ("W", "c0 ax", "external work, trapezoid of F dH over the states"),
+    ("E_det", "c0 ax", "cumulative energy of bonds at their detachment"),
+    ("D", "c0 ax", "dissipation W - U"),
+    ("newton_its", "-", "Newton iterations of this solve"),
+]
+COLUMN_NAMES = [c[0] for c in COLUMNS]
+EVENT_COLUMNS = ["state", "load", "kind", "i", "j", "shift", "d", "d0"]
+
+
+def normalization(connectivity: float, ax: float, ay: float, c0: float = 1.0) -> float:
+    """V_f E (MODEL §7): c0 × (rest lengths of the λ = 0 bonds of one cell) / (ax ay),
+    each bond of the infinite λ = 0 lattice counted once."""
+    radius = connectivity * math.hypot(ax, ay)
+    k = int(math.ceil(radius / min(ax, ay))) + 1
+    total = 0.0
+    for di in range(-k, k + 1):
+        for dj in range(-k, k + 1):
+            if (di, dj) == (0, 0):
+                continue
+            d = math.hypot(di * ax, dj * ay)
+            if d <= radius * (1 + 1e-12):
+                total += d
+    return c0 * 0.5 * total / (ax * ay)
+
+
+def make_specimen(cfg: Config) -> Specimen:
+    s = cfg.specimen
+    if s.positions:
+        return read_positions(s.positions, None, None, s.ax, s.ay)
+    return generate(s.nx, s.ny, s.disorder, s.seed, s.ax, s.ay)
+
+
+@dataclass
+class Result:
+    """What a run returns: records as arrays, the event log, and a summary."""
+    records: dict
+    events: dict
+    summary: dict
+    specimen: Specimen = None
+    bonds: Bonds = None
+    positions: np.ndarray = None
+    period: float = None
+
+    @property
+    def outcome(self) -> str:
+        return self.summary["outcome"]
+
+    def __getitem__(self, name):
+        return self.records[name]
+
+
+class Runner:
+    """State of one specimen through its history. Use :func:`run`."""
+
+    def __init__(self, cfg: Config, specimen: Specimen | None = None, progress=None):
+        self.cfg = cfg
+        self.specimen = sp = specimen if specimen is not None else make_specimen(cfg)
+        self.c0 = cfg.material.c0
+        self.control = cfg.load.control
+        self.radius = interaction_radius(cfg.specimen.connectivity, sp.ax, sp.ay)
+        self.bonds = initial_bonds(sp.positions, sp.period0, self.radius)
+        self.x = sp.positions.copy()
+        self.period = sp.period0
+        self.h0 = self._height(self.x)
+        self.vfe = normalization(cfg.specimen.connectivity, sp.ax, sp.ay, self.c0)
+        self.scale = self.vfe if cfg.load.stress_units == "normalized" else 1.0
+        self.blocked = np.zeros(0, np.int64)
+        self.eq = None
+        self.rows = []
+        self.events = []
+        self.n_det = 0
+        self.n_att = 0
+        self.e_det = 0.0
+        self.work = 0.0
+        self.outcome = None
+        self.reason = ""
+        self.load = 0.0
+        self.where = (0, 0, 0)
+        self.newton_total = 0
+        self.rungs = {"halvings": 0, "continuations": 0, "descent_steps": 0}
+        self.progress = progress
+        self._top_y0 = sp.positions[sp.top, 1].copy()
+        self._top_flat = 2 * sp.top + 1
+
+    # -- helpers ------------------------------------------------------------
+    def _height(self, x):
+        sp = self.specimen
+        return float(x[sp.top, 1].mean() - x[sp.bottom, 1].mean())
+
+    def equilibrium(self) -> Equilibrium:
+        if self.eq is None:
+            self.eq = Equilibrium(self.specimen, self.bonds, self.x, self.period, self.control, self.c0)
+        return self.eq
+
+    def _drop_eq(self):
+        if self.eq is not None:
+            self.eq.destroy()
+            self.eq = None
+
+    def _apply_load(self, load):
+        """Set the load parameter; under strain control move the top row's y."""
+        self.load = load
+        if self.control == "strain":
+            y = self._top_y0 + self.h0 * (math.exp(load) - 1.0)
+            self.x[self.specimen.top, 1] = y
+            if self.eq is not None:
+                self.eq.set_prescribed(self._top_flat, y)
+
+    def _sigma(self, load):
+        return load * self.scale
+
+    def _finish(self, outcome, reason=""):
+        if self.outcome is None:
+            self.outcome, self.reason = outcome, reason
+
+    # -- stage one: equilibrium -------------------------------------------------
+    def try_solve(self, load) -> bool:
+        """Equilibrium of the frozen bond set at ``load``; keeps the old state on failure."""
+        saved = self.x.copy(), self.period, self.load
+        self._apply_load(load)
+        eq = self.equilibrium()
+        if self.control == "stress" and not eq.top_loaded:
+            self._finish("mechanism", f"a top-row particle has no load path at load {load:.6g}")
+            return False
+        q0 = eq.pack(self.x, self.period)
+        q, ok, reason, its = eq.solve(q0, self._sigma(load))
+        self._its = its
+        self.newton_total += its
+        if ok:
+            self.x, self.period = eq.unpack(q)
+            return True
+        self.x, self.period = saved[0], saved[1]
+        self._apply_load(saved[2])
+        self.load = saved[2]
+        self._last_reason = reason
+        return False
+
+    # -- stage two: attach/detach ------------------------------------------------
+    def apply_rules(self) -> bool:
+        eq = self.equilibrium()
+        state = len(self.rows) - 1
+        up = ad_update(self.x, self.period, self.bonds, eq.dm.active_bonds, self.radius,
+                       self.cfg.material.detach_strain, self.c0, max(state, 0), self.blocked,
+                       self.cfg.scheme.reattach)
+        self.blocked = up.blocked
+        if up.changed:
+            self.n_det += len(up.detached)
+            self.n_att += len(up.attached)
+            self.e_det += up.detached_energy
+            if len(up.detached):
+                dt = up.detached
+                self.events.append((np.full(len(dt), state), np.full(len(dt), self.load), np.zeros(len(dt), int),
+                                    dt.i, dt.j, dt.shift, up.detached_length, dt.d0))
+            if len(up.attached):
+                at = up.attached
+                self.events.append((np.full(len(at), state), np.full(len(at), self.load), np.ones(len(at), int),
+                                    at.i, at.j, at.shift, at.d0, at.d0))
+            self.bonds = up.bonds
+            self._drop_eq()
+        else:
+            self.bonds = up.bonds  # rattler rest lengths may have followed
+        return up.changed
+
+    # -- records --------------------------------------------------------------
+    def record(self, branch, increment, rnd):
+        eq = self.equilibrium()
+        sp = self.specimen
+        forces, _ = eq.particle_forces(self.x, self.period)
+        if self.control == "stress":
+            sigma = self._sigma(self.load)
+            force = sigma * self.period
+        else:
+            force = float(forces[sp.top, 1].sum())
+            sigma = force / self.period
+        h = self._height(self.x)
+        if self.rows:
+            prev = self.rows[-1]
+            self.work += 0.5 * (prev["F"] + force) * (h - prev["H"])
+        u = eq.energy(eq.pack(self.x, self.period))
+        l0 = sp.period0
+        row = dict(state=len(self.rows), branch=branch, increment=increment, round=rnd, load=self.load,
+                   sigma22=sigma, sigma22_norm=sigma / self.vfe, F=force, L=self.period, H=h,
+                   eps11=math.log(self.period / l0), eps22=math.log(h / self.h0),
+                   eps11_eng=self.period / l0 - 1.0, eps22_eng=h / self.h0 - 1.0,
+                   bonds=len(self.bonds), rattlers=eq.dm.n_rattlers, detachments=self.n_det,
+                   attachments=self.n_att, U=u, W=self.work, E_det=self.e_det, D=self.work - u,
+                   newton_its=getattr(self, "_its", 0))
+        if not all(math.isfinite(v) for v in row.values() if isinstance(v, float)):
+            self._finish("solver_failure", f"non-finite value in the state at load {self.load:.6g}")
+            return False
+        self.rows.append(row)
+        if self.control == "stress" and abs(row["eps22"]) > self.cfg.solver.runaway_strain:
+            self._finish("runaway", f"runaway at sigma22 = {sigma:.6g}: |eps22| = {abs(row['eps22']):.4g} "
+                                    f"passed solver.runaway_strain = {self.cfg.solver.runaway_strain}")
+            return False
+        return True
+
+    # -- continuation past a limit point -------------------------------------------
+    def _strain_now(self):
+        return math.log(self._height(self.x) / self.h0)
+
+    def continuation(self, load) -> bool:
+        """Damped descent at fixed load with the rules applied along the path."""
+        self.rungs["continuations"] += 1
+        so = self.cfg.solver
+        self._apply_load(load)
+        sigma = self._sigma(load)
+        mu = 1e-2
+        tol = 1e-7 * self.c0
+        since_try = 0
+        for step in range(so.continuation_steps):
+            eq = self.equilibrium()
+            if self.control == "stress" and not eq.top_loaded:
+                self._finish("mechanism", f"a top-row particle lost its load path at load {load:.6g}")
+                return False
+            if eq.ndof == 0:
+                self._finish("mechanism", "no particle is left in the solve")
+                return False
+            q = eq.pack(self.x, self.period)
+            q1, accepted, rnorm = eq.descent_step(q, sigma, mu)
+            self.rungs["descent_steps"] += 1
+            since_try += 1
+            if accepted:
+                self.x, self.period = eq.unpack(q1)
+                mu = max(mu / 3.0, 1e-8)
+                changed = self.apply_rules()
+                if self.control == "stress" and abs(self._strain_now()) > so.runaway_strain:
+                    self._finish("runaway", f"runaway at sigma22 = {sigma:.6g}: the flow at fixed load carried "
+                                            f"|eps22| past solver.runaway_strain = {so.runaway_strain}")
+                    return False
+            else:
+                mu *= 4.0
+                changed = False
+                if mu > 1e12:
+                    self._finish("solver_failure", f"the descent at load {load:.6g} stalled "
+                                                   f"(|R| = {rnorm:.3g})")
+                    return False
+            if not changed and (rnorm < tol or since_try >= 25):
+                since_try = 0
+                if self.try_solve(load):
+                    if not self.apply_rules():
+                        return True
+        self._finish("solver_failure", f"no equilibrium at load {load:.6g} after "
+                                       f"{so.continuation_steps} descent steps")
+        return False
+
+    def settle(self, load, branch, increment) -> bool:
+        """Record the equilibrium just found and run the scheme's updates at this load."""
+        if not self.record(branch, increment, 0):
+            return False
+        changed = self.apply_rules()
+        if self.cfg.scheme.name == "staggered":
+            return True
+        rnd = 0
+        while changed:
+            rnd += 1
+            if rnd > self.cfg.scheme.max_rounds:
+                self._finish("solver_failure", f"avalanche at load {load:.6g} did not stop within "
+                                               f"scheme.max_rounds = {self.cfg.scheme.max_rounds}")
+                return False
+            if not self.try_solve(load):
+                if self.outcome is not None or not self.continuation(load):
+                    return False
+            if not self.record(branch, increment, rnd):
+                return False
+            changed = self.apply_rules()
+        return True
+
+    def advance(self, start, target, branch, increment) -> bool:
+        """Go from ``start`` to ``target`` (one increment), halving the step on failure."""
+        so = self.cfg.solver
+        cur, step, halvings = start, target - start, 0
+        while True:
+            remaining = target - cur
+            nxt = target if abs(remaining) <= abs(step) * (1 + 1e-9) else cur + step
+            if self.try_solve(nxt):
+                if not self.settle(nxt, branch, increment):
+                    return False
+                if nxt == target:
+                    return True
+                cur = nxt
+                continue
+            if self.outcome is not None:
+                return False
+            if halvings < so.max_halvings:
+                step *= 0.5
+                halvings += 1
+                self.rungs["halvings"] += 1
+                continue
+            if not self.continuation(nxt):
+                return False
+            if not self.settle(nxt, branch, increment):
+                return False
+            if nxt == target:
+                return True
+            cur = nxt
+
+    def run(self) -> Result:
+        t0 = time.perf_counter()
+        cfg = self.cfg
+        sp = self.specimen
+        e22, nu = initial_moduli(sp, self.bonds, self.c0)
+        targets = cfg.load.resolved_targets()
+        nb = len(targets) - 1
+        total = nb * cfg.load.increments
+        done = 0
+        try:
+            if not self.try_solve(0.0):
+                self._finish("mechanism", "no equilibrium of the initial bond set at zero load")
+            elif self.record(0, 0, 0):
+                for b in range(nb):
+                    a, z = targets[b], targets[b + 1]
+                    n = cfg.load.increments
+                    for k in range(1, n + 1):
+                        start = a + (z - a) * (k - 1) / n
+                        target = a + (z - a) * k / n
+                        if not self.advance(start, target, b, k):
+                            break
+                        done += 1
+                        if self.progress is not None:
+                            self.progress(done, total)
+                    if self.outcome is not None:
+                        break
+        except KeyboardInterrupt:
+            self._finish("interrupted", f"interrupted at load {self.load:.6g}; records up to the last state kept")
+        except Exception as e:  # a PETSc error or the like: keep what was computed
+            self._finish("solver_failure", f"{type(e).__name__} at load {self.load:.6g}: {e}")
+        self._finish("completed")
+        wall = time.perf_counter() - t0
+        self._drop_eq()
+        return self._result(e22, nu, wall)
+
+    def _result(self, e22, nu, wall):
+        records = {c: np.array([r[c] for r in self.rows]) for c in COLUMN_NAMES}
+        for c in ("state", "branch", "increment", "round", "bonds", "rattlers", "detachments",
+                  "attachments", "newton_its"):
+            records[c] = records[c].astype(np.int64)
+        if self.events:
+            cols = [np.concatenate([e[k] for e in self.events]) for k in range(8)]
+        else:
+            cols = [np.zeros(0)] * 8
+        events = dict(zip(EVENT_COLUMNS, cols))
+        events["kind"] = np.where(np.asarray(events["kind"]) == 0, "detach", "attach") if len(cols[0]) else np.zeros(0, str)
+        for c in ("state", "i", "j", "shift"):
+            events[c] = np.asarray(events[c], dtype=np.int64)
+        last = self.rows[-1] if self.rows else None
+        s = self.cfg
+        summary = {
+            "outcome": self.outcome,
+            "reason": self.reason,
+            "scheme": s.scheme.name,
+            "control": s.load.control,
+            "particles": self.specimen.n,
+            "initial_bonds": int(self.rows[0]["bonds"]) if self.rows else len(self.bonds),
+            "final_bonds": len(self.bonds),
+            "E22": e22,
+            "E22_norm": e22 / self.vfe,
+            "nu": nu,
+            "VfE": self.vfe,
+            "detachments": self.n_det,
+            "attachments": self.n_att,
+            "states": len(self.rows),
+            "newton_iterations": self.newton_total,
+            "rungs": dict(self.rungs),
+            "wall_time_s": wall,
+        }
+        if last is not None:
+            summary.update({
+                "final_load": last["load"],
+                "final_sigma22": last["sigma22"],
+                "residual_eps11": last["eps11"],
+                "residual_eps22": last["eps22"],
+                "plastic_energy": last["W"] - last["U"],
+                "E_det": last["E_det"],
+                "plastic_poisson": (-last["eps11"] / last["eps22"]) if last["eps22"] != 0 else float("nan"),
+            })
+        if self.outcome == "runaway":
+            summary["runaway_sigma22"] = self._sigma(self.load)
+        return Result(records, events, summary, self.specimen, self.bonds, self.x.copy(), self.period)
+
+
+def run(cfg: Config | None = None, specimen: Specimen | None = None, progress=None) -> Result:
+    """Run one specimen through ``cfg``'s load history; returns a :class:`Result`.
+
+    >>> from ncdtruss import Config, run
+    >>> res = run(Config())                    # the paper's defaults
+    >>> res.summary["outcome"], res["sigma22"][-1]
+    """
+    from .config import Config as _C
+
+    cfg = (cfg or _C()).validate()
+    return Runner(cfg, specimen, progress).run()

@@ -1,0 +1,291 @@
+"""Equilibrium of the frozen bond set: SNES (Newton + line search) on PETSc.
+
+One :class:`Equilibrium` per topology (bond set + DOF map): it owns the pattern, the
+AIJ matrix, the work vectors and the SNES, all reused across load increments and
+Newton iterations and destroyed when the topology changes.
+
+Unknowns q = (free particle coordinates, L). The residual is
+
+    R(q) = ∂U/∂q − f_ext,   f_ext on each top-row y = σ L / n_top   (stress control)
+
+(MODEL §4: the total vertical force F = σ L is shared equally by the top row, σ the
+macro true stress). Its L-dependence gives the non-symmetric Jacobian entries
+∂R_{y_top}/∂L = −σ / n_top. Under strain control the top row's y is prescribed, there
+is no external term, and σ22 = (Σ_top ∂U/∂y) / L is the reaction.
+
+All PETSc objects use the options prefix ``ncd_`` (``-ncd_snes_monitor``,
+``-ncd_ksp_type``, ``-ncd_pc_factor_mat_solver_type mumps`` ...). Defaults set here:
+``newtonls`` with the ``bt`` line search, ``preonly`` + LU; the command line overrides
+them (``setFromOptions`` is called last).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ._petsc import get_petsc
+from .assembly import Pattern, PetscMatrix
+from .dofs import build_dofmap
+from .element import axial_force, element_forces, element_tangents, energy, geometry
+
+PREFIX = "ncd_"
+
+# default tolerances: forces are O(c0 * strain); quadratic convergence makes a tight
+# absolute floor cheap. Overridable by -ncd_snes_rtol / -ncd_snes_atol / ...
+SNES_RTOL = 1e-10
+SNES_ATOL = 1e-12
+SNES_STOL = 1e-14
+SNES_MAX_IT = 50
+
+
+class Equilibrium:
+    """Equilibrium solver for one topology.
+
+    specimen : Specimen (for the boundary sets)
+    bonds    : Bonds (all of them; rattler bonds are left out by the DOF map)
+    x        : (n, 2) current positions, including the values of fixed coordinates
+    period   : current L
+    control  : "stress" or "strain"
+    """
+
+    def __init__(self, specimen, bonds, x, period, control="stress", c0=1.0, prefix=PREFIX):
+        self.specimen = specimen
+        self.control = control
+        self.c0 = float(c0)
+        self.prefix = prefix
+        self.dm = dm = build_dofmap(specimen, x, period, bonds, c0=c0, control=control)
+        ab = dm.active_bonds
+        self.bi, self.bj = bonds.i[ab], bonds.j[ab]
+        self.bs, self.bd0 = bonds.shift[ab], bonds.d0[ab]
+        g = dm.gdof
+        ldof = dm.ldof
+        edof = np.column_stack([g[self.bi, 0], g[self.bi, 1], g[self.bj, 0], g[self.bj, 1],
+                                np.where(self.bs != 0, ldof, -1)])
+        self.top = specimen.top
+        self.ntop = len(self.top)
+        self.top_ydof = g[self.top, 1]
+        self._ty = self.top_ydof[self.top_ydof >= 0]
+        extra = None
+        self._load_rows = np.zeros(0, np.int64)
+        if control == "stress" and ldof >= 0:
+            self._load_rows = self.top_ydof[self.top_ydof >= 0]
+            extra = np.column_stack([self._load_rows, np.full(len(self._load_rows), ldof)])
+        self.pattern = Pattern(edof, dm.ndof, extra)
+        flat = edof.reshape(-1)
+        self._fvalid = np.flatnonzero(flat >= 0)
+        self._fdofs = flat[self._fvalid]
+        self.nfree = len(dm.free_flat)
+        self.base_x = np.array(x, dtype=float)
+        self.base_period = float(period)
+        self.sigma = 0.0
+        self.history = None
+        self._snes = None
+        self._ksp_descent = None
+        self.A = None
+        if dm.ndof > 0:
+            self._build_petsc()
+
+    # -- state <-> unknowns -------------------------------------------------
+    @property
+    def ndof(self):
+        return self.dm.ndof
+
+    @property
+    def top_loaded(self) -> bool:
+        """Every top-row particle is in the solve (else the load has no path)."""
+        return bool(self.dm.active[self.top].all())
+
+    def pack(self, x, period) -> np.ndarray:
+        q = np.empty(self.ndof)
+        q[: self.nfree] = np.asarray(x).reshape(-1)[self.dm.free_flat]
+        if self.dm.ldof >= 0:
+            q[self.dm.ldof] = period
+        return q
+
+    def unpack(self, q):
+        x = self.base_x.copy()
+        x.reshape(-1)[self.dm.free_flat] = q[: self.nfree]
+        period = q[self.dm.ldof] if self.dm.ldof >= 0 else self.base_period
+        return x, float(period)
+
+    def set_prescribed(self, x_values_mask, values):
+        """Set fixed coordinates (e.g. the top row's y under strain control)."""
+        self.base_x.reshape(-1)[x_values_mask] = values
+
+    # -- physics --------------------------------------------------------------
+    def _bond_state(self, x, period):
+        _, d, n = geometry(x, period, self.bi, self.bj, self.bs)
+        f = axial_force(d, self.bd0, self.c0)
+        return d, n, f
+
+    def residual(self, q, sigma=None):
+        sigma = self.sigma if sigma is None else sigma
+        x, period = self.unpack(q)
+        d, n, f = self._bond_state(x, period)
+        fe = element_forces(n, f, self.bs).reshape(-1)
+        R = np.bincount(self._fdofs, weights=fe[self._fvalid], minlength=self.ndof)
+        if self.control == "stress":
+            R[self._ty] -= sigma * period / self.ntop
+        return R
+
+    def jacobian_values(self, q, sigma=None, frozen_load=False, diag_shift=0.0):
+        sigma = self.sigma if sigma is None else sigma
+        x, period = self.unpack(q)
+        d, n, f = self._bond_state(x, period)
+        ke = element_tangents(n, d, self.bd0, f, self.bs, self.c0)
+        extra = None
+        if len(self._load_rows):
+            extra = np.full(len(self._load_rows), 0.0 if frozen_load else -sigma / self.ntop)
+        return self.pattern.values(ke, extra, diag_shift)
+
+    def energy(self, q) -> float:
+        x, period = self.unpack(q)
+        _, d, _ = geometry(x, period, self.bi, self.bj, self.bs)
+        return float(energy(d, self.bd0, self.c0).sum())
+
+    def potential(self, q, force) -> float:
+        """Dead-load potential U − F ȳ_top (F frozen), the merit of the descent path."""
+        x, _ = self.unpack(q)
+        pot = self.energy(q)
+        if self.control == "stress":
+            pot -= force * float(x[self.top, 1].mean())
+        return pot
+
+    # -- PETSc ----------------------------------------------------------------
+    def _build_petsc(self):
+        PETSc = get_petsc()
+        self.A = PetscMatrix(self.pattern)
+        n = self.ndof
+        self._xv = PETSc.Vec().createSeq(n, comm=PETSc.COMM_SELF)
+        self._rv = PETSc.Vec().createSeq(n, comm=PETSc.COMM_SELF)
+        snes = PETSc.SNES().create(comm=PETSc.COMM_SELF)
+        snes.setOptionsPrefix(self.prefix)
+        snes.setType("newtonls")
+        snes.setTolerances(rtol=SNES_RTOL, atol=SNES_ATOL * self.c0, stol=SNES_STOL, max_it=SNES_MAX_IT)
+        snes.setFunction(self._snes_function, self._rv)
+        snes.setJacobian(self._snes_jacobian, self.A.mat)
+        ksp = snes.getKSP()
+        ksp.setType("preonly")
+        ksp.getPC().setType("lu")
+        snes.setFromOptions()
+        self._snes = snes
+
+    def _snes_function(self, snes, X, F):
+        F.setArray(self.residual(X.getArray(readonly=True)))
+
+    def _snes_jacobian(self, snes, X, J, P):
+        self.A.set_values(self.jacobian_values(X.getArray(readonly=True)))
+
+    def solve(self, q0, sigma=None, history=False):
+        """Newton from q0. Returns (q, converged, reason, iterations)."""
+        if sigma is not None:
+            self.sigma = float(sigma)
+        if self.ndof == 0:
+            return np.zeros(0), True, 1, 0
+        snes = self._snes
+        if history:
+            snes.setConvergenceHistory(length=SNES_MAX_IT + 1, reset=True)
+        self._xv.setArray(q0)
+        with np.errstate(all="ignore"):
+            snes.solve(None, self._xv)
+        reason = snes.getConvergedReason()
+        its = snes.getIterationNumber()
+        q = self._xv.getArray(readonly=True).copy()
+        if history:
+            self.history = np.asarray(snes.getConvergenceHistory()[0], float)
+        ok = reason > 0 and np.isfinite(q).all()
+        return q, bool(ok), int(reason), int(its)
+
+    def linear_solve(self, data, rhs):
+        """Solve A(data) dq = rhs with a direct KSP (prefix ``ncd_descent_``); None on failure."""
+        PETSc = get_petsc()
+        if self._ksp_descent is None:
+            ksp = PETSc.KSP().create(comm=PETSc.COMM_SELF)
+            ksp.setOptionsPrefix(self.prefix + "descent_")
+            ksp.setType("preonly")
+            ksp.getPC().setType("lu")
+            ksp.setOperators(self.A.mat)
+            ksp.setFromOptions()
+            self._ksp_descent = ksp
+            self._bv = self._rv.duplicate()
+            self._sv = self._rv.duplicate()
+        self.A.set_values(data)
+        self._ksp_descent.setOperators(self.A.mat)
+        self._bv.setArray(rhs)
+        try:
+            self._ksp_descent.solve(self._bv, self._sv)
+        except Exception:  # PETSc.Error: zero pivot and the like
+            return None
+        if self._ksp_descent.getConvergedReason() < 0:
+            return None
+        s = self._sv.getArray(readonly=True).copy()
+        return s if np.isfinite(s).all() else None
+
+    def descent_step(self, q, sigma, mu):
+        """One damped step on the dead-load potential at load σ (MODEL §5).
+
+        F = σ L is frozen at q; the step solves (K_U + μ diag) Δ = −R, K_U the
+        symmetric stiffness of U (no load coupling since F is frozen). Returns
+        (q_new, accepted, |R|_inf at q).
+        """
+        x, period = self.unpack(q)
+        force = sigma * period if self.control == "stress" else 0.0
+        R = self.residual(q, sigma)
+        data = self.jacobian_values(q, sigma, frozen_load=True)
+        scale = float(np.mean(np.abs(data[self.pattern.diag_slot]))) or self.c0
+        data[self.pattern.diag_slot] += mu * scale
+        dq = self.linear_solve(data, -R)
+        rnorm = float(np.abs(R).max()) if len(R) else 0.0
+        if dq is None or not (dq @ R < 0):
+            return q, False, rnorm
+        q1 = q + dq
+        with np.errstate(all="ignore"):
+            ok = self.potential(q1, force) < self.potential(q, force)
+        return (q1, True, rnorm) if ok else (q, False, rnorm)
+
+    def particle_forces(self, x, period):
+        """Internal forces on every particle (n, 2) and ∂U/∂L, for the active bonds."""
+        d, n, f = self._bond_state(x, period)
+        fe = element_forces(n, f, self.bs)
+        npart = self.specimen.n
+        fx = np.bincount(np.concatenate([self.bi, self.bj]), weights=np.concatenate([fe[:, 0], fe[:, 2]]), minlength=npart)
+        fy = np.bincount(np.concatenate([self.bi, self.bj]), weights=np.concatenate([fe[:, 1], fe[:, 3]]), minlength=npart)
+        return np.column_stack([fx, fy]), float(fe[:, 4].sum())
+
+    def destroy(self):
+        for name in ("_snes", "_ksp_descent", "_xv", "_rv", "_bv", "_sv"):
+            obj = getattr(self, name, None)
+            if obj is not None:
+                obj.destroy()
+                setattr(self, name, None)
+        if self.A is not None:
+            self.A.destroy()
+            self.A = None
+
+
+def initial_moduli(specimen, bonds, c0=1.0):
+    """E22 and ν of the specimen at t = 0 from the tangent (MODEL §6).
+
+    A unit macro stress δσ22 under stress control: K δq = ∂f_ext/∂σ (the top row's y
+    gets L0 / n_top). E22 = δσ / δε22 and ν = −δε11 / δε22 with δε22 = δH / H0,
+    δε11 = δL / L0.
+    """
+    x = specimen.positions
+    period = specimen.period0
+    eq = Equilibrium(specimen, bonds, x, period, control="stress", c0=c0, prefix=PREFIX + "moduli_")
+    try:
+        if eq.ndof == 0 or not eq.top_loaded:
+            return float("nan"), float("nan")
+        q = eq.pack(x, period)
+        rhs = np.zeros(eq.ndof)
+        rhs[eq.top_ydof] = period / eq.ntop
+        dq = eq.linear_solve(eq.jacobian_values(q, 0.0), rhs)
+        if dq is None:
+            return float("nan"), float("nan")
+        top_dy = dq[eq.top_ydof].mean()
+        h0 = x[specimen.top, 1].mean() - x[specimen.bottom, 1].mean()
+        dL = dq[eq.dm.ldof] if eq.dm.ldof >= 0 else 0.0
+        e22 = h0 / top_dy
+        nu = -(dL / period) / (top_dy / h0)
+        return float(e22), float(nu)
+    finally:
+        eq.destroy()

@@ -1,0 +1,199 @@
+"""The specimen: one particle per cell of an ``nx × ny`` grid (paper section 2.1).
+
+Particle in cell (i, j) sits at
+
+    x = (i + 1/2 + λ(ξ − 1/2)) ax,   y = (j + 1/2 + λ(η − 1/2)) ay,   ξ, η ~ U(0, 1),
+
+so λ = 0 is the ordered lattice and λ = 1 puts each particle anywhere in its cell.
+Particles are numbered row by row, ``p = j * nx + i``. Row j = 0 is the bottom edge
+(u_y = 0), row j = ny − 1 the top edge (loaded); both are chosen at t = 0 (MODEL §1).
+The specimen is periodic in x with initial period ``L0 = nx * ax``.
+"""
+from __future__ import annotations
+
+import csv
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+
+
+@dataclass(frozen=True)
+class Specimen:
+    """Initial configuration.
+
+    positions : (n, 2) float, reference positions (length units of ax, ay)
+    cell      : (n, 2) int, the (i, j) cell of each particle
+    nx, ny    : cells in x (periodic) and y
+    ax, ay    : cell size
+    """
+
+    positions: np.ndarray
+    cell: np.ndarray
+    nx: int
+    ny: int
+    ax: float
+    ay: float
+
+    @property
+    def n(self) -> int:
+        return len(self.positions)
+
+    @property
+    def period0(self) -> float:
+        """Initial period L0 = nx * ax."""
+        return self.nx * self.ax
+
+    @property
+    def bottom(self) -> np.ndarray:
+        """Indices of the bottom-row particles (u_y = 0), in increasing x-cell order."""
+        idx = np.flatnonzero(self.cell[:, 1] == 0)
+        return idx[np.argsort(self.cell[idx, 0], kind="stable")]
+
+    @property
+    def top(self) -> np.ndarray:
+        """Indices of the top-row particles (loaded)."""
+        idx = np.flatnonzero(self.cell[:, 1] == self.ny - 1)
+        return idx[np.argsort(self.cell[idx, 0], kind="stable")]
+
+    @property
+    def bottom_left(self) -> int:
+        """The particle with u_x = 0 as well (cell (0, 0))."""
+        return int(self.bottom[0])
+
+
+def generate(nx: int, ny: int, disorder: float, seed=0, ax: float = 1.0, ay: float = 1.0) -> Specimen:
+    """Generate a specimen (MODEL §1).
+
+    ``seed`` is an int, a ``numpy.random.SeedSequence`` or a ``Generator``; the draws
+    are ξ for all cells, then η, in particle order.
+    """
+    if isinstance(seed, np.random.Generator):
+        rng = seed
+    else:
+        rng = np.random.default_rng(seed)
+    j, i = np.divmod(np.arange(nx * ny), nx)
+    xi = rng.random(nx * ny)
+    eta = rng.random(nx * ny)
+    x = (i + 0.5 + disorder * (xi - 0.5)) * ax
+    y = (j + 0.5 + disorder * (eta - 0.5)) * ay
+    return Specimen(np.column_stack([x, y]), np.column_stack([i, j]).astype(np.int64), nx, ny, ax, ay)
+
+
+def read_positions(path: str, nx: int | None = None, ny: int | None = None, ax: float = 1.0, ay: float = 1.0) -> Specimen:
+    """Read particle positions from CSV (columns ``x,y``, header optional) or NPZ
+    (array ``positions`` of shape (n, 2), or arrays ``x`` and ``y``).
+
+    The cells are inferred from the positions (``floor(x/ax)``, ``floor(y/ay)``);
+    ``nx`` and ``ny`` default to the extent of the occupied cells. Every cell must
+    hold exactly one particle.
+    """
+    if not os.path.exists(path):
+        raise InputError(f"positions file {path!r}: no such file")
+    ext = os.path.splitext(path)[1].lower()
+    if ext == ".npz":
+        with np.load(path) as data:
+            if "positions" in data:
+                pos = np.asarray(data["positions"], dtype=float)
+            elif "x" in data and "y" in data:
+                pos = np.column_stack([np.asarray(data["x"], float), np.asarray(data["y"], float)])
+            else:
+                raise InputError(
+                    f"positions file {path!r}: expected an array 'positions' of shape (n, 2) "
+                    f"or arrays 'x' and 'y'; found {sorted(data.files)}"
+                )
+        if pos.ndim != 2 or pos.shape[1] != 2:
+            raise InputError(f"positions file {path!r}: 'positions' must have shape (n, 2), got {pos.shape}")
+        lines = None
+    elif ext in (".csv", ".txt", ""):
+        pos, lines = _read_csv(path)
+    else:
+        raise InputError(f"positions file {path!r}: unknown format {ext!r}; use .csv or .npz")
+    if len(pos) == 0:
+        raise InputError(f"positions file {path!r}: no particles")
+    bad = ~np.isfinite(pos).all(axis=1)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        where = f"line {lines[k]}" if lines is not None else f"row {k}"
+        raise InputError(f"positions file {path!r}, {where}: position is not a finite number")
+    ci = np.floor(pos[:, 0] / ax).astype(np.int64)
+    cj = np.floor(pos[:, 1] / ay).astype(np.int64)
+    if ci.min() < 0 or cj.min() < 0:
+        k = int(np.flatnonzero((ci < 0) | (cj < 0))[0])
+        where = f"line {lines[k]}" if lines is not None else f"row {k}"
+        raise InputError(f"positions file {path!r}, {where}: negative coordinates; cells start at (0, 0)")
+    nx = int(ci.max()) + 1 if nx is None else int(nx)
+    ny = int(cj.max()) + 1 if ny is None else int(ny)
+    outside = (ci >= nx) | (cj >= ny)
+    if outside.any():
+        k = int(np.flatnonzero(outside)[0])
+        where = f"line {lines[k]}" if lines is not None else f"row {k}"
+        raise InputError(f"positions file {path!r}, {where}: particle outside the {nx} x {ny} grid of cells")
+    flat = cj * nx + ci
+    order = np.argsort(flat, kind="stable")
+    dup = np.flatnonzero(np.diff(flat[order]) == 0)
+    if dup.size:
+        a, b = order[dup[0]], order[dup[0] + 1]
+        wa = f"line {lines[a]}" if lines is not None else f"row {a}"
+        wb = f"line {lines[b]}" if lines is not None else f"row {b}"
+        raise InputError(
+            f"positions file {path!r}: {wa} and {wb} are both in cell ({ci[a]}, {cj[a]}); "
+            "the model needs exactly one particle per cell"
+        )
+    if len(pos) != nx * ny:
+        missing = np.setdiff1d(np.arange(nx * ny), flat)[0]
+        raise InputError(
+            f"positions file {path!r}: {len(pos)} particles for {nx} x {ny} = {nx * ny} cells; "
+            f"cell ({missing % nx}, {missing // nx}) is empty"
+        )
+    # number particles row by row like generate()
+    pos = pos[order]
+    cell = np.column_stack([ci[order], cj[order]])
+    return Specimen(pos, cell, nx, ny, float(ax), float(ay))
+
+
+def _read_csv(path):
+    rows, lines = [], []
+    with open(path, newline="") as fh:
+        reader = csv.reader(fh)
+        header = None
+        for lineno, rec in enumerate(reader, start=1):
+            if not rec or rec[0].lstrip().startswith("#"):
+                continue
+            rec = [r.strip() for r in rec]
+            if header is None and not _numeric(rec[0]):
+                header = [h.lower() for h in rec]
+                if "x" not in header or "y" not in header:
+                    raise InputError(
+                        f"positions file {path!r}, line {lineno}: header {rec} needs columns 'x' and 'y'"
+                    )
+                continue
+            if header is not None:
+                ix, iy = header.index("x"), header.index("y")
+            else:
+                ix, iy = 0, 1
+            if len(rec) <= max(ix, iy):
+                raise InputError(
+                    f"positions file {path!r}, line {lineno}: expected columns x and y, got {len(rec)} value(s)"
+                )
+            try:
+                rows.append((float(rec[ix]), float(rec[iy])))
+            except ValueError:
+                raise InputError(f"positions file {path!r}, line {lineno}: {rec!r} is not a pair of numbers") from None
+            lines.append(lineno)
+    return np.array(rows, dtype=float).reshape(-1, 2), lines
+
+
+def _numeric(s):
+    try:
+        float(s)
+        return True
+    except ValueError:
+        return False
+
+
+def write_positions(path: str, specimen: Specimen) -> None:
+    """Write positions as CSV with a header (readable by :func:`read_positions`)."""
+    np.savetxt(path, specimen.positions, delimiter=",", header="x,y", comments="", fmt="%.17g")
