@@ -102,9 +102,28 @@ def read_records(path: str) -> dict:
     """records.csv (or a run directory) → dict of arrays."""
     if os.path.isdir(path):
         path = os.path.join(path, "records.csv")
-    data = np.genfromtxt(path, delimiter=",", names=True, comments="#", dtype=float)
-    data = np.atleast_1d(data)
-    return {name: data[name] for name in data.dtype.names}
+    return read_table(path)
+
+
+def read_table(path: str) -> dict:
+    """A CSV written by this module (``#`` comment block, then a header) → dict of arrays;
+    numeric columns as float (int where integral), others as str."""
+    with open(path) as fh:
+        lines = [ln.rstrip("\n") for ln in fh if not ln.startswith("#") and ln.strip()]
+    names = lines[0].split(",")
+    rows = [ln.split(",") for ln in lines[1:]]
+    out = {}
+    for k, name in enumerate(names):
+        col = [r[k] for r in rows]
+        try:
+            arr = np.array([float(v) for v in col])
+        except ValueError:
+            out[name] = np.array(col, dtype=str)
+            continue
+        if len(arr) and np.all(arr == np.round(arr)) and all("." not in v and "e" not in v for v in col):
+            arr = arr.astype(np.int64)
+        out[name] = arr
+    return out
 
 
 def read_summary(path: str) -> dict:

@@ -1,0 +1,70 @@
+"""The command line end to end on a 5 x 5 specimen."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from ncdtruss.cli import main, split_petsc_args
+from ncdtruss.io import read_records, read_summary, read_table
+
+
+def test_split_petsc_args():
+    own, petsc = split_petsc_args(["run", "c.toml", "-ncd_snes_monitor", "--set", "a.b=1", "-o", "d",
+                                   "-ncd_ksp_type", "gmres", "-ncd_snes_rtol", "1e-12", "-ncd_x", "-1"])
+    assert own == ["run", "c.toml", "--set", "a.b=1", "-o", "d"]
+    assert petsc == ["-ncd_snes_monitor", "-ncd_ksp_type", "gmres", "-ncd_snes_rtol", "1e-12", "-ncd_x", "-1"]
+    own, petsc = split_petsc_args(["run", "-ncd_snes_monitor", "c.toml"])
+    assert own == ["run", "c.toml"] and petsc == ["-ncd_snes_monitor"]
+
+
+def run_cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "ncdtruss.cli", *args], capture_output=True, text=True, cwd=cwd)
+
+
+def test_cli_end_to_end(tmp_path):
+    out = tmp_path / "run"
+    p = run_cli("run", "--set", "specimen.nx=5", "--set", "specimen.ny=5", "-o", str(out),
+                "-ncd_snes_converged_reason", "-ncd_pc_factor_mat_solver_type", "mumps")
+    assert p.returncode == 0, p.stderr
+    assert "outcome            completed" in p.stdout
+    assert "Nonlinear ncd_ solve converged" in p.stdout          # PETSc options reached SNES
+    rec = read_records(str(out))
+    summ = read_summary(str(out))
+    assert summ["outcome"] == "completed" and summ["particles"] == 25
+    assert len(rec["state"]) == summ["states"]
+    assert rec["eps22"][-1] == pytest.approx(summ["residual_eps22"])
+    assert rec["detachments"][-1] <= summ["detachments"]
+    events = read_table(str(out / "events.csv"))
+    assert (events["kind"] == "detach").sum() == summ["detachments"]
+    assert (events["kind"] == "attach").sum() == summ["attachments"]
+    # the run directory alone reproduces the run (with the same solver, bit for bit)
+    again = tmp_path / "again"
+    p2 = run_cli("run", str(out / "config.toml"), "-o", str(again), "-ncd_pc_factor_mat_solver_type", "mumps")
+    assert p2.returncode == 0, p2.stderr
+    assert np.array_equal(read_records(str(again))["eps22"], rec["eps22"])
+
+
+def test_cli_bad_input_is_one_clear_line(tmp_path, capsys):
+    assert main(["run", "--set", "specimen.disorder=2", "-o", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("ncdtruss: error: specimen.disorder = 2") and "Traceback" not in err
+    assert main(["run", str(tmp_path / "none.toml")]) == 2
+    assert "no such file" in capsys.readouterr().err
+
+
+def test_cli_help_lists_keys_and_petsc_options():
+    p = run_cli("run", "--help")
+    assert p.returncode == 0
+    for word in ("--set", "detach_strain", "-ncd_snes_monitor", "exit status"):
+        assert word in p.stdout
+
+
+def test_cli_runaway_exit_status(tmp_path):
+    p = run_cli("run", "--set", "specimen.disorder=0.8", "--set", "load.targets=[0.0,-0.05,0.0]",
+                "-o", str(tmp_path / "r"))
+    summ = read_summary(str(tmp_path / "r"))
+    assert p.returncode == {"runaway": 3, "mechanism": 4}[summ["outcome"]]
+    assert os.path.exists(tmp_path / "r" / "records.csv")

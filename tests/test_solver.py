@@ -1,0 +1,142 @@
+"""Equilibrium solves against closed forms, the lambda = 0 moduli and Newton's rate."""
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from ncdtruss import generate, initial_bonds, interaction_radius
+from ncdtruss.bonds import Bonds
+from ncdtruss.solver import Equilibrium, initial_moduli
+from ncdtruss.specimen import Specimen
+
+
+def lattice_moduli(ny):
+    """MODEL section 7: nu = (ny-1)/((sqrt2+1) ny - 1), E22 = 1 + (1-nu)/sqrt2 (c0 = ax = 1)."""
+    nu = (ny - 1) / ((math.sqrt(2) + 1) * ny - 1)
+    return 1 + (1 - nu) / math.sqrt(2), nu
+
+
+@pytest.mark.parametrize("nx,ny", [(10, 10), (6, 4), (8, 16)])
+def test_ordered_lattice_moduli(nx, ny):
+    sp = generate(nx, ny, 0.0, seed=0)
+    bonds = initial_bonds(sp.positions, sp.period0, interaction_radius(1.1, 1, 1))
+    e22, nu = initial_moduli(sp, bonds)
+    e_ref, nu_ref = lattice_moduli(ny)
+    assert e22 == pytest.approx(e_ref, rel=1e-6)
+    assert nu == pytest.approx(nu_ref, rel=1e-6)
+    if (nx, ny) == (10, 10):
+        assert (round(nu, 5), round(e22, 5)) == (0.38890, 1.43211)
+
+
+def test_lattice_moduli_limit():
+    e, nu = lattice_moduli(10 ** 9)
+    assert nu == pytest.approx(math.sqrt(2) - 1, rel=1e-8)
+    assert e == pytest.approx(math.sqrt(2), rel=1e-8)
+
+
+def test_newton_converges_quadratically():
+    sp = generate(10, 10, 0.6, seed=7)
+    bonds = initial_bonds(sp.positions, sp.period0, interaction_radius(1.1, 1, 1))
+    eq = Equilibrium(sp, bonds, sp.positions, sp.period0)
+    try:
+        q, ok, reason, its = eq.solve(eq.pack(sp.positions, sp.period0), -0.04, history=True)
+        assert ok
+        r = eq.history
+        r = r[r > 1e-12]          # above the round-off floor
+        assert len(r) >= 4
+        # log r_{k+1} = p log r_k + c : p = 2 for Newton with an exact tangent
+        p = np.polyfit(np.log(r[1:-1]), np.log(r[2:]), 1)[0]
+        assert 1.8 <= p <= 2.3, p
+    finally:
+        eq.destroy()
+
+
+def three_particle(xs, cells, ny=2):
+    return Specimen(np.array(xs, float), np.array(cells), nx=2, ny=ny, ax=1.0, ay=1.0)
+
+
+def test_single_bar_large_rotation():
+    """A bar from a fixed particle to one whose y is prescribed and x free stays at its
+    rest length while it rotates: x = sqrt(d0^2 - y^2), zero force, through 100 degrees."""
+    sp = Specimen(np.array([[0.0, 0.0], [0.6, 0.8]]), np.array([[0, 0], [0, 1]]), nx=1, ny=2, ax=1.0, ay=1.0)
+    bonds = Bonds([0], [1], [0], [1.0])
+    x = sp.positions.copy()
+    eq = Equilibrium(sp, bonds, x, 100.0, control="strain")
+    try:
+        for y in np.linspace(0.8, -0.8, 33):
+            eq.set_prescribed(np.array([3]), np.array([y]))
+            q, ok, _, _ = eq.solve(eq.pack(x, 100.0))
+            assert ok
+            x, _ = eq.unpack(q)
+            assert x[1, 0] == pytest.approx(math.sqrt(1 - y * y), rel=1e-10)
+            forces, _ = eq.particle_forces(x, 100.0)
+            assert np.abs(forces).max() < 1e-10
+    finally:
+        eq.destroy()
+
+
+def von_mises_closed_form(yc, a=1.0, h=0.5):
+    """Two bars A-C, B-C on a tie A-B (all c0 = 1), A fixed, B sliding in x, apex C at
+    height yc. Symmetry puts C over the middle of AB: returns (half span w, load P on C)."""
+    l0 = math.hypot(a, h)
+
+    def g(w):
+        ell = math.hypot(w, yc)
+        f1 = (ell - l0) / l0
+        f2 = (w - a) / a
+        return f2 + f1 * w / ell
+
+    w = brentq(g, 0.2 * a, 2.0 * a, xtol=1e-15)
+    ell = math.hypot(w, yc)
+    f1 = (ell - l0) / l0
+    return w, 2 * f1 * yc / ell
+
+
+def von_mises():
+    sp = three_particle([[0.0, 0.0], [2.0, 0.0], [1.0, 0.5]], [[0, 0], [1, 0], [0, 1]])
+    bonds = Bonds([0, 0, 1], [1, 2, 2], [0, 0, 0], [2.0, math.hypot(1, 0.5), math.hypot(1, 0.5)])
+    return sp, bonds
+
+
+def test_von_mises_truss_snap_through_under_strain_control():
+    """Displacement control follows the whole snap-through (apex from +h to -h)."""
+    sp, bonds = von_mises()
+    x = sp.positions.copy()
+    eq = Equilibrium(sp, bonds, x, 100.0, control="strain")
+    try:
+        loads = []
+        for yc in np.linspace(0.5, -0.5, 41)[1:]:
+            eq.set_prescribed(np.array([5]), np.array([yc]))
+            q, ok, _, _ = eq.solve(eq.pack(x, 100.0))
+            assert ok
+            x, _ = eq.unpack(q)
+            w, P = von_mises_closed_form(yc)
+            assert x[1, 0] == pytest.approx(2 * w, rel=1e-9)
+            assert x[2, 0] == pytest.approx(w, rel=1e-9)
+            forces, _ = eq.particle_forces(x, 100.0)
+            assert forces[2, 1] == pytest.approx(P, rel=1e-8, abs=1e-12)
+            loads.append(P)
+        loads = np.array(loads)
+        # the load-deflection curve has a limit point and passes zero at yc = 0
+        assert loads.min() < loads[0] and loads[-1] > 0
+    finally:
+        eq.destroy()
+
+
+def test_von_mises_truss_under_stress_control():
+    """Dead load below the limit point: the apex height matches the closed form."""
+    sp, bonds = von_mises()
+    x = sp.positions.copy()
+    L = 100.0
+    eq = Equilibrium(sp, bonds, x, L, control="stress")
+    try:
+        for yc in np.linspace(0.48, 0.35, 6):
+            w, P = von_mises_closed_form(yc)
+            q, ok, _, _ = eq.solve(eq.pack(x, L), sigma=P / L)   # F = sigma L on one top particle
+            assert ok
+            x, _ = eq.unpack(q)
+            assert x[2, 1] == pytest.approx(yc, rel=1e-9)
+            assert x[1, 0] == pytest.approx(2 * w, rel=1e-9)
+    finally:
+        eq.destroy()
