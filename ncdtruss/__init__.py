@@ -8,7 +8,7 @@ reach ``petsc4py.init`` first.
 from .bonds import Bonds, initial_bonds, interaction_radius
 from .config import Config, load as load_config
 from .errors import InputError
-from .run import Result, run, make_specimen, normalization
+from .runner import Result, run, make_specimen, normalization
 from .specimen import Specimen, generate, read_positions
 
 __version__ = "0.1.0"

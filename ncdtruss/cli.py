@@ -124,7 +124,7 @@ def _cmd_run(args, petsc_args):
     cfg.output.dir = outdir
     init_petsc(petsc_args)
     from .io import write_run
-    from .run import Runner
+    from .runner import Runner
 
     runner = Runner(cfg)
     progress = None

@@ -22,7 +22,7 @@ import tempfile
 
 import numpy as np
 
-from .run import COLUMNS, EVENT_COLUMNS, Result
+from .runner import COLUMNS, EVENT_COLUMNS, Result
 
 
 def atomic_write(path: str, text: str) -> None:

@@ -135,6 +135,8 @@ class Runner:
         self.load = 0.0
         self.where = (0, 0, 0)
         self.newton_total = 0
+        self._last_detached = False
+        self._its = 0
         self.rungs = {"halvings": 0, "continuations": 0, "descent_steps": 0}
         self.progress = progress
         self._top_y0 = sp.positions[sp.top, 1].copy()
@@ -201,6 +203,7 @@ class Runner:
                        self.cfg.material.detach_strain, self.c0, max(state, 0), self.blocked,
                        self.cfg.scheme.reattach)
         self.blocked = up.blocked
+        self._last_detached = len(up.detached) > 0
         if up.changed:
             self.n_det += len(up.detached)
             self.n_att += len(up.attached)
@@ -310,7 +313,9 @@ class Runner:
         if self.cfg.scheme.name == "staggered":
             return True
         rnd = 0
-        while changed:
+        # an update that only attached bonds (at zero strain) leaves the equilibrium and
+        # every event test as they were: no re-solve is needed
+        while changed and self._last_detached:
             rnd += 1
             if rnd > self.cfg.scheme.max_rounds:
                 self._finish("solver_failure", f"avalanche at load {load:.6g} did not stop within "
