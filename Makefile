@@ -40,7 +40,7 @@ setup: $(STAMP)
 # petsc4py: use whatever the system Python can already import (Debian's, a
 # pip or conda build on the path); otherwise install Debian's packages.
 petsc:
-	@if $(PY_SYS) -c "import sys; sys.path.insert(0, '.'); import ncdtruss._petsc as p; p.import_petsc4py()" 2>/dev/null; then \
+	@if $(PY_SYS) ncdtruss/_petsc.py 2>/dev/null; then \
 	    echo "petsc4py: found"; \
 	else \
 	    echo "petsc4py: not importable, installing Debian's python3-petsc4py python3-mpi4py"; \

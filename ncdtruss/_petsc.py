@@ -120,3 +120,7 @@ def has_coo():
 def petsc_version():
     PETSc = get_petsc()
     return ".".join(str(v) for v in PETSc.Sys.getVersion())
+
+
+if __name__ == "__main__":  # used by the Makefile: is petsc4py importable here?
+    import_petsc4py()
