@@ -88,6 +88,10 @@ def build_dofmap(specimen, x, period, bonds, c0=1.0, control="stress"):
         both = ~fix_y  # x is free for every particle until the gauge is chosen below
         det = m[:, 0] * m[:, 2] - m[:, 1] ** 2
         ok &= np.where(both, det > _RIGIDITY_TOL * scale ** 2, m[:, 0] > _RIGIDITY_TOL * scale)
+        if control == "stress":
+            # a loaded particle is never a rattler: under its share of the load it moves
+            # until bonds attach (or the flow runs away), which the solver must follow
+            ok |= top & (scale > 0)
         # floating clusters: no path to the bottom row
         g = coo_matrix((np.ones(ab.sum()), (bonds.i[ab], bonds.j[ab])), shape=(n, n))
         ncomp, label = connected_components(g, directed=False)

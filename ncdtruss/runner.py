@@ -140,6 +140,8 @@ class Runner:
         self.rungs = {"halvings": 0, "continuations": 0, "descent_steps": 0}
         self.progress = progress
         self._top_y0 = sp.positions[sp.top, 1].copy()
+        # largest move of one descent step: a small fraction of the smallest rest length
+        self.max_move = 0.05 * float(self.bonds.d0.min()) if len(self.bonds) else 0.05 * min(sp.ax, sp.ay)
         self._top_flat = 2 * sp.top + 1
 
     # -- helpers ------------------------------------------------------------
@@ -278,7 +280,7 @@ class Runner:
                 self._finish("mechanism", "no particle is left in the solve")
                 return False
             q = eq.pack(self.x, self.period)
-            q1, accepted, rnorm = eq.descent_step(q, sigma, mu)
+            q1, accepted, rnorm = eq.descent_step(q, sigma, mu, self.max_move)
             self.rungs["descent_steps"] += 1
             since_try += 1
             if accepted:

@@ -220,12 +220,13 @@ class Equilibrium:
         s = self._sv.getArray(readonly=True).copy()
         return s if np.isfinite(s).all() else None
 
-    def descent_step(self, q, sigma, mu):
+    def descent_step(self, q, sigma, mu, max_move=None):
         """One damped step on the dead-load potential at load σ (MODEL §5).
 
         F = σ L is frozen at q; the step solves (K_U + μ diag) Δ = −R, K_U the
-        symmetric stiffness of U (no load coupling since F is frozen). Returns
-        (q_new, accepted, |R|_inf at q).
+        symmetric stiffness of U (no load coupling since F is frozen), the step scaled
+        so that no unknown moves more than ``max_move``. Returns (q_new, accepted,
+        |R|_inf at q).
         """
         x, period = self.unpack(q)
         force = sigma * period if self.control == "stress" else 0.0
@@ -237,6 +238,12 @@ class Equilibrium:
         rnorm = float(np.abs(R).max()) if len(R) else 0.0
         if dq is None or not (dq @ R < 0):
             return q, False, rnorm
+        if max_move is not None:
+            # no coordinate moves more than max_move in one step, so that the attach and
+            # detach tests along the path do not step over an event
+            big = float(np.abs(dq).max())
+            if big > max_move:
+                dq *= max_move / big
         q1 = q + dq
         with np.errstate(all="ignore"):
             ok = self.potential(q1, force) < self.potential(q, force)
