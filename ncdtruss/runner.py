@@ -228,11 +228,11 @@ class Runner:
     def record(self, branch, increment, rnd):
         eq = self.equilibrium()
         sp = self.specimen
-        forces, _ = eq.particle_forces(self.x, self.period)
         if self.control == "stress":
             sigma = self._sigma(self.load)
             force = sigma * self.period
         else:
+            forces, _ = eq.particle_forces(self.x, self.period)
             force = float(forces[sp.top, 1].sum())
             sigma = force / self.period
         h = self._height(self.x)
