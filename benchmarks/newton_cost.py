@@ -32,7 +32,7 @@ of the isolated LU time against PETSc's own PCSetUp + KSPSolve events.
 
 All figures are medians on a shared 2-core machine; expect 10-20 % noise.
 
-    .venv/bin/python benchmarks/newton_cost.py            # both sizes (~5 min)
+    .venv/bin/python benchmarks/newton_cost.py            # both sizes (~3-4 min)
     .venv/bin/python benchmarks/newton_cost.py --quick    # 10 x 10 only (~10 s)
 """
 from __future__ import annotations
@@ -61,7 +61,7 @@ SIGMA = -0.005
 DISORDER = 0.5
 # the full 100 x 100 default cycle takes far longer than the ~3 min budget of a
 # benchmark run; it is run with fewer increments per branch unless --full-cycle
-REDUCED_INCREMENTS = 10
+REDUCED_INCREMENTS = 4
 
 perf = time.perf_counter
 
@@ -272,8 +272,8 @@ def petsc_log_check(case, solves):
 
 
 def count_topologies(cfg):
-    """Run the cycle with a counting Equilibrium in ncdtruss.run; (Result, topologies)."""
-    nrun = sys.modules["ncdtruss.run"]  # `ncdtruss.run` the attribute is the function
+    """Run the cycle with a counting Equilibrium in the runner's module; (Result, topologies)."""
+    nrun = sys.modules[ncdtruss.run.__module__]  # the module that holds the Runner
     count = [0]
     orig = nrun.Equilibrium
 
