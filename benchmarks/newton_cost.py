@@ -24,16 +24,19 @@ compressive load sigma = -0.005 from the initial state q0:
   ``scipy.sparse.linalg.spsolve`` (plain Newton, same tolerances), and the ratio;
 * the setup cost of one topology (``Equilibrium()`` + the symbolic LU of the first
   solve), paid each time the bond set changes;
-* the wall time of the default load cycle (``ncdtruss.run``), and how much of it the
-  per-iteration and per-topology costs explain.
+* the wall time of the default load cycle (``ncdtruss.run``), split with PETSc's event
+  log into LU numeric factorization + solves, symbolic LU + ordering, the SNES
+  callbacks (kernels + assembly) and everything else, and the mean LU factorization
+  time over the cycle against the one at the initial state.
 
-After all timings a few more SNES solves run with PETSc's logging on, as a cross-check
-of the isolated LU time against PETSc's own PCSetUp + KSPSolve events.
+PETSc's logging is switched on only after the per-iteration timings (it cannot be
+switched off again); a few more SNES solves then cross-check the isolated LU time
+against PETSc's own PCSetUp + KSPSolve events, and the cycles run with it on.
 
 All figures are medians on a shared 2-core machine; expect 10-20 % noise.
 
     .venv/bin/python benchmarks/newton_cost.py            # both sizes (~3-4 min)
-    .venv/bin/python benchmarks/newton_cost.py --quick    # 10 x 10 only (~10 s)
+    .venv/bin/python benchmarks/newton_cost.py --quick    # 10 x 10 only (a few seconds)
 """
 from __future__ import annotations
 
@@ -252,13 +255,14 @@ def measure(case, reps, solve_reps):
 
 
 def petsc_log_check(case, solves):
-    """LU time per Newton iteration from PETSc's own events (logging is on by now)."""
+    """LU time per Newton iteration and per factorization from PETSc's own events
+    (logging is on by now)."""
     PETSc = get_petsc()
-    names = ("SNESSolve", "PCSetUp", "KSPSolve", "SNESFunctionEval", "SNESJacobianEval")
+    names = ("PCSetUp", "KSPSolve", "MatLUFactorNum")
     ev = {n: PETSc.Log.Event(n) for n in names}
 
     def snap():
-        return {n: ev[n].getPerfInfo()["time"] for n in names}
+        return {n: (ev[n].getPerfInfo()["time"], ev[n].getPerfInfo()["count"]) for n in names}
 
     case.eq.solve(case.q0, SIGMA)
     t0 = snap()
@@ -266,13 +270,24 @@ def petsc_log_check(case, solves):
     for _ in range(solves):
         its += case.eq.solve(case.q0, SIGMA)[3]
     t1 = snap()
-    d = {n: (t1[n] - t0[n]) / its for n in names}
-    return {"lu": d["PCSetUp"] + d["KSPSolve"], "callbacks": d["SNESFunctionEval"] + d["SNESJacobianEval"],
-            "snes": d["SNESSolve"]}
+    d = {n: (t1[n][0] - t0[n][0], t1[n][1] - t0[n][1]) for n in names}
+    return {"lu": (d["PCSetUp"][0] + d["KSPSolve"][0]) / its,
+            "lu_num_mean": d["MatLUFactorNum"][0] / max(d["MatLUFactorNum"][1], 1)}
 
 
-def count_topologies(cfg):
-    """Run the cycle with a counting Equilibrium in the runner's module; (Result, topologies)."""
+CYCLE_EVENTS = ("MatLUFactorNum", "MatSolve", "MatLUFactorSym", "MatGetOrdering",
+                "SNESFunctionEval", "SNESJacobianEval", "SNESSolve")
+
+
+def run_cycle(cfg):
+    """The default cycle, with PETSc logging on and a counting Equilibrium in the runner's
+    module: wall time, Newton iterations, topologies and the PETSc event totals."""
+    PETSc = get_petsc()
+    ev = {n: PETSc.Log.Event(n) for n in CYCLE_EVENTS}
+
+    def snap():
+        return {n: (ev[n].getPerfInfo()["time"], ev[n].getPerfInfo()["count"]) for n in CYCLE_EVENTS}
+
     nrun = sys.modules[ncdtruss.run.__module__]  # the module that holds the Runner
     count = [0]
     orig = nrun.Equilibrium
@@ -283,11 +298,22 @@ def count_topologies(cfg):
             super().__init__(*a, **kw)
 
     nrun.Equilibrium = Counting
+    before = snap()
     try:
         res = ncdtruss.run(cfg)
     finally:
         nrun.Equilibrium = orig
-    return res, count[0]
+    after = snap()
+    d = {n: (after[n][0] - before[n][0], after[n][1] - before[n][1]) for n in CYCLE_EVENTS}
+    out = {"wall": res.summary["wall_time_s"], "its": res.summary["newton_iterations"], "topo": count[0],
+           "outcome": res.summary["outcome"], "increments": cfg.load.increments}
+    out["lu_num"] = d["MatLUFactorNum"][0] + d["MatSolve"][0]
+    out["lu_num_mean"] = d["MatLUFactorNum"][0] / max(d["MatLUFactorNum"][1], 1)
+    out["lu_sym"] = d["MatLUFactorSym"][0] + d["MatGetOrdering"][0]
+    out["callbacks"] = d["SNESFunctionEval"][0] + d["SNESJacobianEval"][0]
+    out["snes"] = d["SNESSolve"][0]
+    out["other"] = out["wall"] - out["lu_num"] - out["lu_sym"] - out["callbacks"]
+    return out
 
 
 # -- output ---------------------------------------------------------------------------
@@ -343,21 +369,20 @@ def print_table(sizes, results, cycles, checks):
     print(line)
     row("per topology: Equilibrium() + symbolic LU", [f"{ms(r['setup'])} ms    " for r in results])
     print(line)
-    row("default cycle, ncdtruss.run(cfg)", ["" for _ in results])
-    for key, label in (("increments", "  load.increments per branch"),):
-        row(label, [c[key] if c else "-" for c in cycles])
+    row("default cycle, ncdtruss.run(cfg), PETSc log", ["" for _ in results])
+    row("  load.increments per branch", [c["increments"] if c else "-" for c in cycles])
     row("  wall time", [f"{c['wall']:9.2f} s     " if c else "-" for c in cycles])
     row("  Newton iterations / topologies built", [f"{c['its']} / {c['topo']}" if c else "-" for c in cycles])
-    row("  Newton its x full iteration (share)",
-        [f"{c['its'] * r['full']:7.2f} s {100 * c['its'] * r['full'] / c['wall']:4.0f}%" if c else "-"
-         for c, r in zip(cycles, results)])
-    row("  topologies x setup (share)",
-        [f"{c['topo'] * r['setup']:7.2f} s {100 * c['topo'] * r['setup'] / c['wall']:4.0f}%" if c else "-"
-         for c, r in zip(cycles, results)])
-    row("  everything else: rules, records (share)",
-        [f"{(c['wall'] - c['its'] * r['full'] - c['topo'] * r['setup']):7.2f} s "
-         f"{100 * (1 - (c['its'] * r['full'] + c['topo'] * r['setup']) / c['wall']):4.0f}%" if c else "-"
-         for c, r in zip(cycles, results)])
+
+    def share(label, key):
+        row(label, [f"{c[key]:8.2f} s {100 * c[key] / c['wall']:4.0f}%" if c else "-" for c in cycles])
+
+    share("  LU numeric factor + solve (share)", "lu_num")
+    share("  LU symbolic + ordering (share)", "lu_sym")
+    share("  SNES callbacks: kernels+assembly (share)", "callbacks")
+    share("  everything else (share)", "other")
+    row("  mean LU factorization: cycle / t = 0",
+        [f"{1e3 * c['lu_num_mean']:.3g} / {1e3 * c['lu0']:.3g} ms" if c else "-" for c in cycles])
     print(line)
     notes = []
     if any(c and c["reduced"] for c in cycles):
@@ -366,8 +391,8 @@ def print_table(sizes, results, cycles, checks):
                      "not rescaled.")
     notes.append("* phases are timed in isolation on the initial state and scaled by the evaluations per "
                  "SNES iteration; 'the rest' is the full iteration minus them.")
-    notes.append("* the cycle's per-iteration and per-topology costs use the initial-state figures above, so "
-                 "the shares are estimates.")
+    notes.append("* cycle split from PETSc's event log (all LU, incl. the moduli and descent solves); "
+                 "'everything else' = SNES internals, Equilibrium() setup, attach/detach rules, records.")
     for n in notes:
         print(n)
     print()
@@ -392,13 +417,22 @@ def main(argv=None):
         plan = [(10, 200, 100), (100, 15, 10)]
     sizes = [p[0] for p in plan]
 
-    results, cycles, cases = [], [], []
+    results, cases = [], []
     for n, reps, solve_reps in plan:
         print(f"[newton_cost] {n} x {n}: timing phases ...", file=sys.stderr, flush=True)
         case = Case(n)
         cases.append(case)
         results.append(measure(case, reps, solve_reps))
-    for n, _, _ in plan:
+
+    # PETSc's logging from here on (once on, it cannot be switched off): the cross-check
+    # of the LU time inside SNES, and the split of the cycles' wall time
+    get_petsc().Log.begin()
+    checks = [petsc_log_check(c, 20 if c.n <= 10 else 3) for c in cases]
+    for c in cases:
+        c.eq.destroy()
+
+    cycles = []
+    for (n, _, _), chk in zip(plan, checks):
         if args.no_cycle:
             cycles.append(None)
             continue
@@ -408,16 +442,9 @@ def main(argv=None):
             cfg.load.increments = REDUCED_INCREMENTS
         print(f"[newton_cost] {n} x {n}: default cycle (load.increments = {cfg.load.increments}) ...",
               file=sys.stderr, flush=True)
-        res, topo = count_topologies(cfg)
-        cycles.append({"wall": res.summary["wall_time_s"], "its": res.summary["newton_iterations"],
-                       "topo": topo, "increments": cfg.load.increments, "reduced": reduced,
-                       "outcome": res.summary["outcome"]})
-
-    # cross-check with PETSc's logging, last: once on, logging cannot be switched off
-    get_petsc().Log.begin()
-    checks = [petsc_log_check(c, 20 if c.n <= 10 else 3) for c in cases]
-    for c in cases:
-        c.eq.destroy()
+        cyc = run_cycle(cfg)
+        cyc.update(reduced=reduced, lu0=chk["lu_num_mean"])
+        cycles.append(cyc)
 
     print_table(sizes, results, cycles, checks)
     for n, c in zip(sizes, cycles):
