@@ -172,7 +172,6 @@ def scipy_newton(eq, q0, sigma):
 
 # -- measurements -------------------------------------------------------------------
 def measure(case, reps, solve_reps):
-    PETSc = get_petsc()
     eq, q0, sigma = case.eq, case.q0, SIGMA
     out = {"particles": case.sp.n, "bonds": int(len(eq.bi)), "ndof": eq.ndof, "nnz": eq.pattern.nnz}
 
