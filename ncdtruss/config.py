@@ -154,10 +154,6 @@ def _check(ok, key, value, allowed):
         raise InputError(f"{key} = {value!r} is not allowed: expected {allowed}")
 
 
-def _sections():
-    return {f.name: f.type for f in dataclasses.fields(Config)}
-
-
 def _section_classes():
     return {"specimen": SpecimenConfig, "material": MaterialConfig, "load": LoadConfig,
             "scheme": SchemeConfig, "solver": SolverConfig, "output": OutputConfig}
