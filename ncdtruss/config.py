@@ -28,6 +28,10 @@ SCHEMES = ("staggered", "relaxed")
 CONTROLS = ("stress", "strain")
 REATTACH = ("immediate", "after_leaving")
 STRESS_UNITS = ("raw", "normalized")
+SERIES_FORMATS = ("xdmf", "vtu")
+# fields of the time series: point fields, then cell (bond) fields
+SERIES_FIELDS = ("displacement", "particle_id", "boundary", "net_force",
+                 "axial_force", "strain", "d0", "born", "attached")
 
 
 @dataclass
@@ -40,6 +44,8 @@ class SpecimenConfig:
     disorder: float = 0.5        # λ in [0, 1]
     connectivity: float = 1.1    # C: R = C sqrt(ax² + ay²)
     seed: int = 0                # seed of the position draws
+    index: int = -1              # >= 0: specimen `index` of the ensemble seeded by `seed`
+                                 # (draws from SeedSequence(seed).spawn(...)[index])
     positions: str = ""          # CSV/NPZ file of particle positions instead of generating
 
 
@@ -79,6 +85,10 @@ class SolverConfig:
 @dataclass
 class OutputConfig:
     dir: str = "output/run"      # where records go (overridden by -o)
+    write: List[str] = field(default_factory=list)   # time series: any of "xdmf", "vtu"
+    every: int = 1               # write every k-th state (the first and last always)
+    topology_changes: bool = False  # also write every state whose bond set changed
+    fields: List[str] = field(default_factory=list)  # fields to write (empty: all)
 
 
 @dataclass
@@ -97,6 +107,8 @@ class Config:
         _check(s.ax > 0 and math.isfinite(s.ax), "specimen.ax", s.ax, "a positive number")
         _check(s.ay > 0 and math.isfinite(s.ay), "specimen.ay", s.ay, "a positive number")
         _check(0.0 <= s.disorder <= 1.0, "specimen.disorder", s.disorder, "a number in [0, 1]")
+        _check(s.seed >= 0, "specimen.seed", s.seed, "an integer >= 0")
+        _check(s.index >= -1, "specimen.index", s.index, "-1 (a lone specimen) or an ensemble index >= 0")
         _check(s.connectivity > 0 and math.isfinite(s.connectivity), "specimen.connectivity",
                s.connectivity, "a positive number")
         radius = s.connectivity * math.hypot(s.ax, s.ay)
@@ -120,6 +132,12 @@ class Config:
         _check(sc.max_rounds >= 1, "scheme.max_rounds", sc.max_rounds, "an integer >= 1")
         _check(so.max_halvings >= 0, "solver.max_halvings", so.max_halvings, "an integer >= 0")
         _check(so.runaway_strain > 0, "solver.runaway_strain", so.runaway_strain, "a positive number")
+        o = self.output
+        _check(all(w in SERIES_FORMATS for w in o.write), "output.write", o.write,
+               f"a list of formats from {SERIES_FORMATS}")
+        _check(o.every >= 1, "output.every", o.every, "an integer >= 1")
+        _check(all(f in SERIES_FIELDS for f in o.fields), "output.fields", o.fields,
+               f"a list of fields from {SERIES_FIELDS}")
         _check(so.continuation_steps >= 0, "solver.continuation_steps", so.continuation_steps, "an integer >= 0")
         return self
 
@@ -178,6 +196,18 @@ def _coerce(key, value, ftype):
             if isinstance(value, bool):
                 raise ValueError
             return float(value)
+        if t in ("bool", "<class 'bool'>"):
+            if isinstance(value, str) and value.lower() in ("true", "false"):
+                return value.lower() == "true"
+            if not isinstance(value, bool):
+                raise ValueError
+            return value
+        if "List[str]" in t:
+            if isinstance(value, str):
+                value = [v.strip() for v in value.strip("[]").split(",") if v.strip()]
+            if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+                raise ValueError
+            return list(value)
         if t in ("str", "<class 'str'>"):
             if not isinstance(value, str):
                 raise ValueError
@@ -192,7 +222,8 @@ def _coerce(key, value, ftype):
         pass
     else:
         return value
-    kind = {"int": "an integer", "float": "a number", "str": "a string"}.get(
+    kind = {"int": "an integer", "float": "a number", "str": "a string", "bool": "true or false",
+            "typing.List[str]": "a list of strings"}.get(
         t.replace("<class '", "").replace("'>", ""), "a list of numbers")
     raise InputError(f"{key} = {value!r} is not allowed: expected {kind}")
 

@@ -64,11 +64,27 @@ def events_csv(events: dict) -> str:
     return buf.getvalue()
 
 
+def table_csv(columns: dict, comments=()) -> str:
+    """Named columns of equal length → CSV text with a ``#`` comment block."""
+    buf = _io.StringIO()
+    for c in comments:
+        buf.write(f"# {c}\n")
+    names = list(columns)
+    buf.write(",".join(names) + "\n")
+    cols = [list(columns[c]) for c in names]
+    n = len(cols[0]) if cols else 0
+    for k in range(n):
+        buf.write(",".join(_fmt(c[k]) for c in cols) + "\n")
+    return buf.getvalue()
+
+
 def _fmt(v):
     if isinstance(v, (float, np.floating)):
         return repr(float(v))
     if isinstance(v, (np.integer,)):
         return str(int(v))
+    if v is None:
+        return "nan"
     return str(v)
 
 

@@ -85,7 +85,16 @@ def make_specimen(cfg: Config) -> Specimen:
     s = cfg.specimen
     if s.positions:
         return read_positions(s.positions, None, None, s.ax, s.ay)
-    return generate(s.nx, s.ny, s.disorder, s.seed, s.ax, s.ay)
+    return generate(s.nx, s.ny, s.disorder, specimen_seed(s.seed, s.index), s.ax, s.ay)
+
+
+def specimen_seed(seed: int, index: int = -1):
+    """The seed of a lone specimen (``index = -1``) or of specimen ``index`` of an
+    ensemble: the ``index``-th child of ``SeedSequence(seed).spawn`` (MODEL §1), so any
+    specimen of an ensemble can be regenerated alone."""
+    if index < 0:
+        return seed
+    return np.random.SeedSequence(seed, spawn_key=(index,))
 
 
 @dataclass
@@ -110,8 +119,15 @@ class Result:
 class Runner:
     """State of one specimen through its history. Use :func:`run`."""
 
-    def __init__(self, cfg: Config, specimen: Specimen | None = None, progress=None):
+    def __init__(self, cfg: Config, specimen: Specimen | None = None, progress=None, observers=()):
         self.cfg = cfg
+        # objects with ``on_state(runner, row)``, called after every recorded state
+        # (``runner.x``, ``runner.period``, ``runner.bonds`` are that state's), and an
+        # optional ``close(runner)`` at the end of the run
+        self.observers = list(observers)
+        # bonds detached / attached by the updates since the last recorded state
+        self.detached_since = []
+        self.attached_since = []
         self.specimen = sp = specimen if specimen is not None else make_specimen(cfg)
         self.c0 = cfg.material.c0
         self.control = cfg.load.control
@@ -211,6 +227,10 @@ class Runner:
             self.n_att += len(up.attached)
             self.e_det += up.detached_energy
             if len(up.detached):
+                self.detached_since.append(up.detached)
+            if len(up.attached):
+                self.attached_since.append(up.attached)
+            if len(up.detached):
                 dt = up.detached
                 self.events.append((np.full(len(dt), state), np.full(len(dt), self.load), np.zeros(len(dt), int),
                                     dt.i, dt.j, dt.shift, up.detached_length, dt.d0))
@@ -252,6 +272,9 @@ class Runner:
             self._finish("solver_failure", f"non-finite value in the state at load {self.load:.6g}")
             return False
         self.rows.append(row)
+        for ob in self.observers:
+            ob.on_state(self, row)
+        self.detached_since, self.attached_since = [], []
         if self.control == "stress" and abs(row["eps22"]) > self.cfg.solver.runaway_strain:
             self._finish("runaway", f"runaway at sigma22 = {sigma:.6g}: |eps22| = {abs(row['eps22']):.4g} "
                                     f"passed solver.runaway_strain = {self.cfg.solver.runaway_strain}")
@@ -392,6 +415,9 @@ class Runner:
             self._finish("solver_failure", f"{type(e).__name__} at load {self.load:.6g}: {e}")
         self._finish("completed")
         wall = time.perf_counter() - t0
+        for ob in self.observers:
+            if hasattr(ob, "close"):
+                ob.close(self)
         self._drop_eq()
         return self._result(e22, nu, wall)
 
@@ -444,7 +470,7 @@ class Runner:
         return Result(records, events, summary, self.specimen, self.bonds, self.x.copy(), self.period)
 
 
-def run(cfg: Config | None = None, specimen: Specimen | None = None, progress=None) -> Result:
+def run(cfg: Config | None = None, specimen: Specimen | None = None, progress=None, observers=()) -> Result:
     """Run one specimen through ``cfg``'s load history; returns a :class:`Result`.
 
     >>> from ncdtruss import Config, run
@@ -454,4 +480,4 @@ def run(cfg: Config | None = None, specimen: Specimen | None = None, progress=No
     from .config import Config as _C
 
     cfg = (cfg or _C()).validate()
-    return Runner(cfg, specimen, progress).run()
+    return Runner(cfg, specimen, progress, observers).run()

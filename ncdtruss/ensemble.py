@@ -1,0 +1,308 @@
+"""Ensembles of independent specimens (paper section 4; MODEL §1, §6).
+
+``run_ensemble`` runs specimens k = 0 … N−1 for each disorder λ. Specimen k of every λ
+draws its positions from the k-th child of ``SeedSequence(seed)`` (the same ξ, η for every
+λ: common random numbers, so differences between λ are not sampling noise), so any one
+can be regenerated alone with ``ncdtruss run --set specimen.disorder=λ --set
+specimen.index=k``.
+
+Layout of an ensemble directory::
+
+    ensemble.toml                       the base configuration (checked on resume)
+    runs/lambda_0.600/s000017/          one specimen: records.csv, summary.json
+    aggregate/                          the tables of :mod:`ncdtruss.aggregate`
+
+A specimen is finished when its ``summary.json`` exists (it is written last, atomically);
+re-running the same command skips finished specimens, so an interrupted ensemble resumes
+where it stopped. A specimen whose run raises is recorded with outcome ``failed`` and its
+reason; the ensemble goes on.
+
+Work is shared out in three ways that give identical files: serially, over ``jobs``
+local processes (spawned; PETSc is initialised in each worker with the same options), or
+over the ranks of ``mpiexec -n K`` (each rank runs its share on ``COMM_SELF``; rank 0
+aggregates).
+"""
+from __future__ import annotations
+
+import copy
+import json
+import os
+import sys
+import time
+import traceback
+
+from .config import Config, from_dict
+from .errors import InputError
+
+FINISHED_OUTCOMES = ("completed", "runaway", "mechanism", "solver_failure", "failed")
+
+
+def lambda_dir(root: str, lam: float) -> str:
+    return os.path.join(root, "runs", f"lambda_{lam:.3f}")
+
+
+def specimen_dir(root: str, lam: float, k: int) -> str:
+    return os.path.join(lambda_dir(root, lam), f"s{k:06d}")
+
+
+def specimen_config(base: Config, lam: float, k: int) -> Config:
+    cfg = copy.deepcopy(base)
+    cfg.specimen.disorder = float(lam)
+    cfg.specimen.index = int(k)
+    cfg.output.write = []  # no time series in ensembles
+    return cfg.validate()
+
+
+def _base_dict(base: Config) -> dict:
+    d = base.to_dict()
+    d["specimen"].pop("disorder")
+    d["specimen"].pop("index")
+    d.pop("output")
+    return d
+
+
+def run_specimen(base_dict: dict, lam: float, k: int, root: str) -> dict:
+    """Run one specimen and write its records and summary; returns the summary.
+    Never raises for a failed run: the failure is the recorded outcome."""
+    from .io import atomic_write, records_csv, _jsonable
+    from .runner import run
+
+    out = specimen_dir(root, lam, k)
+    t0 = time.perf_counter()
+    try:
+        cfg = specimen_config(from_dict(base_dict), lam, k)
+        res = run(cfg)
+        summary = dict(res.summary)
+        os.makedirs(out, exist_ok=True)
+        atomic_write(os.path.join(out, "records.csv"), records_csv(res.records))
+    except KeyboardInterrupt:
+        raise
+    except Exception as e:  # noqa: BLE001 - recorded, the ensemble goes on
+        summary = {"outcome": "failed", "reason": f"{type(e).__name__}: {e}",
+                   "traceback": traceback.format_exc(limit=5)}
+    summary.update({"lambda": float(lam), "index": int(k), "seed": int(base_dict["specimen"]["seed"]),
+                    "wall_time_s": time.perf_counter() - t0})
+    if summary["outcome"] != "interrupted":
+        os.makedirs(out, exist_ok=True)
+        atomic_write(os.path.join(out, "summary.json"), json.dumps(_jsonable(summary), indent=1) + "\n")
+    return summary
+
+
+def read_specimen(root: str, lam: float, k: int):
+    """(summary, records or None) of a finished specimen, or None if it is not finished."""
+    d = specimen_dir(root, lam, k)
+    path = os.path.join(d, "summary.json")
+    if not os.path.exists(path):
+        return None
+    with open(path) as fh:
+        summary = json.load(fh)
+    if summary.get("outcome") not in FINISHED_OUTCOMES:
+        return None
+    rec = None
+    if os.path.exists(os.path.join(d, "records.csv")):
+        from .io import read_records
+
+        rec = read_records(d)
+    return summary, rec
+
+
+def _check_base(root: str, base: Config):
+    """Write ensemble.toml, or check that an existing one has the same base config."""
+    from .io import atomic_write
+
+    path = os.path.join(root, "ensemble.toml")
+    mine = _base_dict(base)
+    if os.path.exists(path):
+        from .config import load
+
+        other = _base_dict(load(path))
+        if other != mine:
+            diff = [f"{s}.{k}" for s in mine for k in mine[s] if other.get(s, {}).get(k) != mine[s][k]]
+            raise InputError(f"{path}: this directory holds an ensemble with a different configuration "
+                             f"(differs in {', '.join(diff)}); use another -o DIR or delete it")
+        return
+    os.makedirs(root, exist_ok=True)
+    atomic_write(path, base.to_toml())
+
+
+def _worker_init(petsc_args):
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    from ._petsc import init_petsc
+
+    init_petsc(list(petsc_args))
+
+
+def _mpi_comm():
+    """COMM_WORLD when running under mpiexec with more than one rank, else None."""
+    if not any(v in os.environ for v in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK", "MPI_LOCALNRANKS")):
+        return None
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD
+    return comm if comm.Get_size() > 1 else None
+
+
+class _Bar:
+    """A rich progress bar on a terminal; silent otherwise."""
+
+    def __init__(self, total, enabled):
+        self.failed = 0
+        self.bar = None
+        if enabled and total and sys.stderr.isatty():
+            from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
+                                       TimeRemainingColumn)
+
+            self.bar = Progress(TextColumn("specimens"), BarColumn(), MofNCompleteColumn(),
+                                TextColumn("{task.fields[failed]} failed"), TimeRemainingColumn(),
+                                transient=True)
+            self.task = self.bar.add_task("", total=total, failed=0)
+            self.bar.start()
+
+    def advance(self, summary):
+        if summary.get("outcome") in ("failed", "solver_failure"):
+            self.failed += 1
+        if self.bar is not None:
+            self.bar.update(self.task, advance=1, failed=self.failed)
+
+    def stop(self):
+        if self.bar is not None:
+            self.bar.stop()
+
+
+def run_ensemble(base: Config, lambdas, specimens: int, root: str, jobs: int = 1, petsc_args=(),
+                 progress: bool = True, log=print):
+    """Run (or resume) an ensemble; returns the aggregate tables (on rank 0; None elsewhere)."""
+    from .aggregate import aggregate, write_aggregate
+
+    lambdas = [float(v) for v in lambdas]
+    if not lambdas:
+        raise InputError("--lambdas: give at least one disorder value, e.g. --lambdas 0.2,0.4")
+    for v in lambdas:
+        if not 0.0 <= v <= 1.0:
+            raise InputError(f"--lambdas: disorder {v} is not in [0, 1]")
+    if specimens < 1:
+        raise InputError(f"--specimens = {specimens}: expected an integer >= 1")
+    if jobs < 1:
+        raise InputError(f"--jobs = {jobs}: expected an integer >= 1")
+    base = copy.deepcopy(base)
+    base.specimen.index = -1
+    for lam in lambdas:  # a λ that cannot make a valid specimen fails here, not N times
+        specimen_config(base, lam, 0)
+    comm = _mpi_comm()
+    rank = comm.Get_rank() if comm is not None else 0
+    if rank == 0:
+        _check_base(root, base)
+    tasks = [(lam, k) for lam in lambdas for k in range(specimens)]
+    pending = None
+    if rank == 0:
+        pending = [t for t in tasks if read_specimen(root, *t) is None]
+        if log and len(pending) < len(tasks):
+            log(f"resuming: {len(tasks) - len(pending)} of {len(tasks)} specimens already finished in {root}")
+    if comm is not None:
+        pending = comm.bcast(pending, root=0)
+    bd = _base_dict(base)
+    bd["output"] = {"dir": root}
+    t0 = time.perf_counter()
+    interrupted = False
+    if comm is not None:
+        mine = pending[rank::comm.Get_size()]
+        bar = _Bar(len(mine), progress and rank == 0)
+        try:
+            for lam, k in mine:
+                bar.advance(run_specimen(bd, lam, k, root))
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            bar.stop()
+        interrupted = comm.allreduce(interrupted, op=_mpi_lor())
+    elif jobs == 1:
+        bar = _Bar(len(pending), progress)
+        try:
+            for lam, k in pending:
+                bar.advance(run_specimen(bd, lam, k, root))
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            bar.stop()
+    else:
+        interrupted = _run_pool(bd, pending, root, jobs, petsc_args, progress)
+    wall = time.perf_counter() - t0
+    if rank != 0:
+        return None
+    if interrupted:
+        done = sum(read_specimen(root, *t) is not None for t in tasks)
+        raise KeyboardInterrupt(f"ensemble interrupted: {done} of {len(tasks)} specimens finished in {root}; "
+                                f"run the same command again to resume")
+    tables = aggregate(root, lambdas, specimens)
+    write_aggregate(tables, os.path.join(root, "aggregate"))
+    tables["wall_time_s"] = wall
+    return tables
+
+
+def _mpi_lor():
+    from mpi4py import MPI
+
+    return MPI.LOR
+
+
+def _run_pool(bd, pending, root, jobs, petsc_args, progress) -> bool:
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    ctx = mp.get_context("spawn")
+    bar = _Bar(len(pending), progress)
+    ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init,
+                             initargs=(tuple(petsc_args),))
+    try:
+        futs = {ex.submit(run_specimen, bd, lam, k, root): (lam, k) for lam, k in pending}
+        for f in as_completed(futs):
+            try:
+                s = f.result()
+            except KeyboardInterrupt:
+                raise
+            except Exception as e:  # a worker died: record it, go on
+                lam, k = futs[f]
+                s = _record_failure(root, lam, k, bd, f"worker process failed: {type(e).__name__}: {e}")
+            bar.advance(s)
+    except KeyboardInterrupt:
+        ex.shutdown(wait=False, cancel_futures=True)
+        bar.stop()
+        return True
+    bar.stop()
+    ex.shutdown()
+    return False
+
+
+def _record_failure(root, lam, k, bd, reason):
+    from .io import atomic_write
+
+    s = {"outcome": "failed", "reason": reason, "lambda": lam, "index": k, "seed": bd["specimen"]["seed"]}
+    out = specimen_dir(root, lam, k)
+    os.makedirs(out, exist_ok=True)
+    atomic_write(os.path.join(out, "summary.json"), json.dumps(s, indent=1) + "\n")
+    return s
+
+
+def parse_lambdas(text: str):
+    try:
+        vals = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise InputError(f"--lambdas {text!r}: expected comma-separated numbers in [0, 1], e.g. 0.2,0.4,0.6") from None
+    return vals
+
+
+def lambda_values(root: str):
+    """The λ values present in an ensemble directory."""
+    d = os.path.join(root, "runs")
+    if not os.path.isdir(d):
+        return []
+    return sorted(float(n.split("_", 1)[1]) for n in os.listdir(d) if n.startswith("lambda_"))
+
+
+def count_specimens(root: str, lam: float) -> int:
+    d = lambda_dir(root, lam)
+    return len([n for n in os.listdir(d) if n.startswith("s")]) if os.path.isdir(d) else 0
+
+
+__all__ = ["run_ensemble", "run_specimen", "read_specimen", "specimen_config", "specimen_dir",
+           "parse_lambdas", "lambda_values"]
