@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 
 import numpy as np
 
@@ -98,7 +99,8 @@ def history_table(specimens):
         for c in HISTORY_STATS:
             stacks[c][s, pos] = vals[c]
     out["n"] = count
-    with np.errstate(all="ignore"):
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # levels reached by one specimen: std = NaN
         for c in HISTORY_STATS:
             m = np.nanmean(stacks[c], axis=0)
             sd = np.nanstd(stacks[c], axis=0, ddof=1) if len(per) > 1 else np.full(nk, np.nan)

@@ -11,6 +11,7 @@ Exit status: 0 completed, 3 runaway, 4 mechanism, 5 solver failure, 2 bad input,
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import sys
 import time
@@ -91,6 +92,40 @@ def build_parser():
     r.add_argument("-o", "--output", metavar="DIR", help="output directory (default: output.dir of the config)")
     r.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--write", metavar="FORMATS",
+                   help="write the states as a time series for ParaView: xdmf, vtu or xdmf,vtu "
+                        "(output.write); see docs/visualization.md")
+    r.add_argument("--every", type=int, metavar="K", help="time series: every K-th state (output.every)")
+    r.add_argument("--checkpoint-every", type=int, metavar="N",
+                   help="write DIR/checkpoint.npz every N increments (output.checkpoint_every)")
+    r.add_argument("--restart", metavar="DIR",
+                   help="continue the run in DIR from its last checkpoint (its config.toml is used; "
+                        "output goes to DIR unless -o is given)")
+    r.add_argument("--topology-changes", action="store_true",
+                   help="time series: also every state whose bond set changed (output.topology_changes)")
+    e = sub.add_parser("ensemble", help="run an ensemble of specimens per disorder and aggregate it",
+                       description="Run N independent specimens for each disorder lambda (specimen k draws from "
+                                   "SeedSequence(seed).spawn()[k]) and write per-specimen results and the "
+                                   "aggregate tables (DIR/aggregate/*.csv). Re-running the same command resumes: "
+                                   "finished specimens are skipped. Under `mpiexec -n K` the specimens are "
+                                   "shared among the ranks.",
+                       epilog="examples:\n  ncdtruss ensemble --lambdas 0.2,0.4,0.6,0.8 --specimens 200 -o output/ens\n"
+                              "  ncdtruss ensemble --specimens 50 --jobs 2 --set load.control=strain\n"
+                              "  mpiexec -n 2 ncdtruss ensemble --specimens 50 -o output/ens_mpi",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    e.add_argument("config", nargs="?", help="TOML configuration of every specimen (default: built-in defaults)")
+    e.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override one configuration key (repeatable)")
+    e.add_argument("--lambdas", default="0.2,0.4,0.6,0.8", help="comma-separated disorders (default 0.2,0.4,0.6,0.8)")
+    e.add_argument("--specimens", type=int, default=200, help="specimens per lambda (default 200)")
+    e.add_argument("--jobs", type=int, default=1, help="local worker processes (default 1; ignored under mpiexec)")
+    e.add_argument("-o", "--output", metavar="DIR", default="output/ensemble", help="ensemble directory (default output/ensemble)")
+    e.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    e.add_argument("--no-progress", action="store_true", help="no progress bar")
+    e.set_defaults(func=_cmd_ensemble)
+    for name in ("render", "plots"):  # subcommands defined next to their code
+        mod = importlib.import_module(f".{name}", __package__)
+        mod.add_parser(sub)
     return p
 
 
@@ -109,6 +144,8 @@ def main(argv=None):
         parser.print_help()
         return 2
     try:
+        if args.command != "run":
+            return args.func(args, petsc_args)
         return _cmd_run(args, petsc_args)
     except InputError as e:
         print(f"ncdtruss: error: {e}", file=sys.stderr)
@@ -119,14 +156,38 @@ def _cmd_run(args, petsc_args):
     from . import config as config_mod
     from ._petsc import init_petsc
 
-    cfg = config_mod.load(args.config, args.overrides)
+    if args.restart:
+        if args.config or args.overrides:
+            raise InputError("--restart DIR continues DIR's own configuration: give no CONFIG or --set with it")
+        args.config = os.path.join(args.restart, "config.toml")
+        if not os.path.exists(args.config):
+            raise InputError(f"--restart {args.restart}: no config.toml there (not a run directory)")
+        args.output = args.output or args.restart
+
+    overrides = list(args.overrides)
+    if args.write is not None:
+        overrides.append(f"output.write={args.write}")
+    if args.every is not None:
+        overrides.append(f"output.every={args.every}")
+    if args.topology_changes:
+        overrides.append("output.topology_changes=true")
+    if args.checkpoint_every is not None:
+        overrides.append(f"output.checkpoint_every={args.checkpoint_every}")
+    cfg = config_mod.load(args.config, overrides)
     outdir = args.output or cfg.output.dir
     cfg.output.dir = outdir
     init_petsc(petsc_args)
+    from .checkpoint import RunWriter, restore
     from .io import write_run
     from .runner import Runner
+    from .series import observers_for
 
-    runner = Runner(cfg)
+    writer = RunWriter(outdir, cfg, cfg.output.checkpoint_every, cfg.output.flush_seconds)
+    if args.restart:
+        runner = restore(args.restart, observers=observers_for(cfg, outdir), hooks=[writer])
+    else:
+        runner = Runner(cfg, observers=observers_for(cfg, outdir), hooks=[writer])
+    writer.start(runner)
     progress = None
     bar = None
     if not args.quiet and not args.no_progress and sys.stderr.isatty():
@@ -146,9 +207,50 @@ def _cmd_run(args, petsc_args):
         if bar is not None:
             bar.stop()
     write_run(result, outdir, cfg)
+    cp = os.path.join(outdir, "checkpoint.npz")
+    if result.outcome != "interrupted" and os.path.exists(cp):
+        os.unlink(cp)  # the run is over: its records are complete
     if not args.quiet:
         print(format_summary(result.summary, outdir, time.perf_counter() - t0))
     return EXIT.get(result.outcome, 5)
+
+
+def _cmd_ensemble(args, petsc_args):
+    from . import config as config_mod
+    from ._petsc import init_petsc
+    from .ensemble import parse_lambdas, run_ensemble
+
+    cfg = config_mod.load(args.config, args.overrides)
+    lambdas = parse_lambdas(args.lambdas)
+    init_petsc(petsc_args)
+    log = None if args.quiet else print
+    try:
+        tables = run_ensemble(cfg, lambdas, args.specimens, args.output, jobs=args.jobs, petsc_args=petsc_args,
+                              progress=not (args.quiet or args.no_progress), log=log)
+    except KeyboardInterrupt as e:
+        print(f"ncdtruss: {e}" if str(e) else "ncdtruss: interrupted", file=sys.stderr)
+        return 130
+    if tables is None:  # not rank 0
+        return 0
+    if not args.quiet:
+        print(format_ensemble(tables, args.output))
+    return 0
+
+
+def format_ensemble(t, outdir):
+    s = t["summary"]
+    head = f"{'lambda':>6} {'n':>4} {'compl':>5} {'runaw':>5} {'mech':>4} {'fail':>4} " \
+           f"{'<E22>':>8} {'<nu>':>6} {'<M>':>6} {'<eps22_res>':>11} {'<W_p>':>9} {'<det>':>6} {'<att>':>6}"
+    lines = [head]
+    for k, lam in enumerate(s["lambda"]):
+        lines.append(f"{lam:6.3f} {s['n'][k]:4d} {s['n_completed'][k]:5d} {s['n_runaway'][k]:5d} "
+                     f"{s['n_mechanism'][k]:4d} {s['n_solver_failure'][k] + s['n_failed'][k]:4d} "
+                     f"{s['E22_mean'][k]:8.4f} {s['nu_mean'][k]:6.3f} {s['initial_bonds_mean'][k]:6.1f} "
+                     f"{s['residual_eps22_mean'][k]:11.3e} {s['plastic_energy_mean'][k]:9.3e} "
+                     f"{s['detachments_mean'][k]:6.1f} {s['attachments_mean'][k]:6.1f}")
+    lines.append("(<E22>, <nu>, <M>: all specimens at t = 0; the other means: completed specimens only)")
+    lines.append(f"wall time {t['wall_time_s']:.3g} s; tables in {os.path.join(outdir, 'aggregate')}")
+    return "\n".join(lines)
 
 
 def format_summary(s, outdir, wall):

@@ -89,6 +89,8 @@ class OutputConfig:
     every: int = 1               # write every k-th state (the first and last always)
     topology_changes: bool = False  # also write every state whose bond set changed
     fields: List[str] = field(default_factory=list)  # fields to write (empty: all)
+    checkpoint_every: int = 0    # checkpoint every N increments (0: never); see --restart
+    flush_seconds: float = 30.0  # rewrite the records this often while running (0: at the end only)
 
 
 @dataclass
@@ -136,6 +138,9 @@ class Config:
         _check(all(w in SERIES_FORMATS for w in o.write), "output.write", o.write,
                f"a list of formats from {SERIES_FORMATS}")
         _check(o.every >= 1, "output.every", o.every, "an integer >= 1")
+        _check(o.checkpoint_every >= 0, "output.checkpoint_every", o.checkpoint_every, "an integer >= 0")
+        _check(o.flush_seconds >= 0 and math.isfinite(o.flush_seconds), "output.flush_seconds",
+               o.flush_seconds, "a number of seconds >= 0")
         _check(all(f in SERIES_FIELDS for f in o.fields), "output.fields", o.fields,
                f"a list of fields from {SERIES_FIELDS}")
         _check(so.continuation_steps >= 0, "solver.continuation_steps", so.continuation_steps, "an integer >= 0")

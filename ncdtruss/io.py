@@ -25,13 +25,25 @@ import numpy as np
 from .runner import COLUMNS, EVENT_COLUMNS, Result
 
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+
 def atomic_write(path: str, text: str) -> None:
+    """Write ``text`` to a temporary file next to ``path``, then rename it over ``path``."""
+    atomic_write_bytes(path, text.encode())
+
+
+def atomic_write_bytes(path: str, data: bytes) -> None:
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=d, prefix="." + os.path.basename(path) + ".", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the file the usual mode
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -101,17 +113,27 @@ def _jsonable(obj):
     return obj
 
 
-def write_run(result: Result, outdir: str, cfg=None) -> None:
+def positions_csv(positions) -> str:
+    buf = _io.StringIO()
+    np.savetxt(buf, positions, delimiter=",", header="x,y", comments="", fmt="%.17g")
+    return buf.getvalue()
+
+
+def write_records(result: Result, outdir: str) -> None:
+    """records.csv, events.csv and summary.json (each atomically; the summary last)."""
     os.makedirs(outdir, exist_ok=True)
     atomic_write(os.path.join(outdir, "records.csv"), records_csv(result.records))
     atomic_write(os.path.join(outdir, "events.csv"), events_csv(result.events))
+    atomic_write(os.path.join(outdir, "summary.json"), json.dumps(_jsonable(result.summary), indent=2) + "\n")
+
+
+def write_run(result: Result, outdir: str, cfg=None) -> None:
+    """Every file of a finished run (see the module docstring)."""
     if result.specimen is not None:
-        buf = _io.StringIO()
-        np.savetxt(buf, result.specimen.positions, delimiter=",", header="x,y", comments="", fmt="%.17g")
-        atomic_write(os.path.join(outdir, "positions.csv"), buf.getvalue())
+        atomic_write(os.path.join(outdir, "positions.csv"), positions_csv(result.specimen.positions))
     if cfg is not None:
         atomic_write(os.path.join(outdir, "config.toml"), cfg.to_toml())
-    atomic_write(os.path.join(outdir, "summary.json"), json.dumps(_jsonable(result.summary), indent=2) + "\n")
+    write_records(result, outdir)
 
 
 def read_records(path: str) -> dict:

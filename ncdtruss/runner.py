@@ -60,6 +60,8 @@ COLUMNS = [
     ("E_det", "c0 ax", "cumulative energy of bonds at their detachment"),
     ("D", "c0 ax", "dissipation W - U"),
     ("newton_its", "-", "Newton iterations of this solve"),
+    ("rung", "-", "how this equilibrium was found: 0 Newton, 1 Newton after load-step halving, "
+                  "2 energy-descent continuation (docs/stability.md)"),
 ]
 COLUMN_NAMES = [c[0] for c in COLUMNS]
 EVENT_COLUMNS = ["state", "load", "kind", "i", "j", "shift", "d", "d0"]
@@ -119,8 +121,13 @@ class Result:
 class Runner:
     """State of one specimen through its history. Use :func:`run`."""
 
-    def __init__(self, cfg: Config, specimen: Specimen | None = None, progress=None, observers=()):
+    def __init__(self, cfg: Config, specimen: Specimen | None = None, progress=None, observers=(),
+                 hooks=()):
         self.cfg = cfg
+        # callables ``hook(runner, done, total)`` after every completed increment (where a
+        # run may be checkpointed: see :mod:`ncdtruss.checkpoint`)
+        self.hooks = list(hooks)
+        self.position = (0, 0)  # (branch, increment) of the last completed increment
         # objects with ``on_state(runner, row)``, called after every recorded state
         # (``runner.x``, ``runner.period``, ``runner.bonds`` are that state's), and an
         # optional ``close(runner)`` at the end of the run
@@ -133,6 +140,7 @@ class Runner:
         self.control = cfg.load.control
         self.radius = interaction_radius(cfg.specimen.connectivity, sp.ax, sp.ay)
         self.bonds = initial_bonds(sp.positions, sp.period0, self.radius)
+        self.initial_bonds = self.bonds
         self.x = sp.positions.copy()
         self.period = sp.period0
         self.h0 = self._height(self.x)
@@ -153,6 +161,7 @@ class Runner:
         self.newton_total = 0
         self._last_detached = False
         self._its = 0
+        self._rung = 0
         self.rungs = {"halvings": 0, "continuations": 0, "descent_steps": 0}
         self.progress = progress
         self._top_y0 = sp.positions[sp.top, 1].copy()
@@ -167,6 +176,9 @@ class Runner:
 
     def equilibrium(self) -> Equilibrium:
         if self.eq is None:
+            # the DOF map depends on the positions it was built at (rigidity of each
+            # particle); a checkpoint keeps them so that a restart rebuilds the same map
+            self._eq_built = (self.x.copy(), self.period)
             self.eq = Equilibrium(self.specimen, self.bonds, self.x, self.period, self.control, self.c0)
         return self.eq
 
@@ -267,7 +279,7 @@ class Runner:
                    eps11_eng=self.period / l0 - 1.0, eps22_eng=h / self.h0 - 1.0,
                    bonds=len(self.bonds), rattlers=eq.dm.n_rattlers, detachments=self.n_det,
                    attachments=self.n_att, U=u, W=self.work, E_det=self.e_det, D=self.work - u,
-                   newton_its=getattr(self, "_its", 0))
+                   newton_its=getattr(self, "_its", 0), rung=self._rung)
         if not all(math.isfinite(v) for v in row.values() if isinstance(v, float)):
             self._finish("solver_failure", f"non-finite value in the state at load {self.load:.6g}")
             return False
@@ -346,9 +358,11 @@ class Runner:
                 self._finish("solver_failure", f"avalanche at load {load:.6g} did not stop within "
                                                f"scheme.max_rounds = {self.cfg.scheme.max_rounds}")
                 return False
+            self._rung = 0
             if not self.try_solve(load):
                 if self.outcome is not None or not self.continuation(load):
                     return False
+                self._rung = 2
             if not self.record(branch, increment, rnd):
                 return False
             changed = self.apply_rules()
@@ -361,6 +375,7 @@ class Runner:
         while True:
             remaining = target - cur
             nxt = target if abs(remaining) <= abs(step) * (1 + 1e-9) else cur + step
+            self._rung = 1 if halvings else 0
             if self.try_solve(nxt):
                 if not self.settle(nxt, branch, increment):
                     return False
@@ -377,6 +392,7 @@ class Runner:
                 continue
             if not self.continuation(nxt):
                 return False
+            self._rung = 2
             if not self.settle(nxt, branch, increment):
                 return False
             if nxt == target:
@@ -384,31 +400,43 @@ class Runner:
             cur = nxt
 
     def run(self) -> Result:
+        """Run the load history from the start, or from ``self.position`` after
+        :func:`ncdtruss.checkpoint.restore`."""
         t0 = time.perf_counter()
         cfg = self.cfg
         sp = self.specimen
-        e22, nu = initial_moduli(sp, self.bonds, self.c0)
+        if not hasattr(self, "moduli"):
+            self.moduli = initial_moduli(sp, self.initial_bonds, self.c0)
+        e22, nu = self.moduli
         targets = cfg.load.resolved_targets()
         nb = len(targets) - 1
-        total = nb * cfg.load.increments
-        done = 0
+        n = cfg.load.increments
+        total = nb * n
+        b0, k0 = self.position
+        done = b0 * n + k0
         try:
-            if not self.try_solve(0.0):
-                self._finish("mechanism", "no equilibrium of the initial bond set at zero load")
-            elif self.record(0, 0, 0):
-                for b in range(nb):
-                    a, z = targets[b], targets[b + 1]
-                    n = cfg.load.increments
-                    for k in range(1, n + 1):
-                        start = a + (z - a) * (k - 1) / n
-                        target = a + (z - a) * k / n
-                        if not self.advance(start, target, b, k):
-                            break
-                        done += 1
-                        if self.progress is not None:
-                            self.progress(done, total)
-                    if self.outcome is not None:
+            if not self.rows:
+                if not self.try_solve(0.0):
+                    self._finish("mechanism", "no equilibrium of the initial bond set at zero load")
+                else:
+                    self.record(0, 0, 0)
+            for b in range(nb):
+                if self.outcome is not None:
+                    break
+                a, z = targets[b], targets[b + 1]
+                for k in range(1, n + 1):
+                    if (b, k) <= (b0, k0):
+                        continue
+                    start = a + (z - a) * (k - 1) / n
+                    target = a + (z - a) * k / n
+                    if not self.advance(start, target, b, k):
                         break
+                    done += 1
+                    self.position = (b, k)
+                    if self.progress is not None:
+                        self.progress(done, total)
+                    for hook in self.hooks:
+                        hook(self, done, total)
         except KeyboardInterrupt:
             self._finish("interrupted", f"interrupted at load {self.load:.6g}; records up to the last state kept")
         except Exception as e:  # a PETSc error or the like: keep what was computed
@@ -421,10 +449,15 @@ class Runner:
         self._drop_eq()
         return self._result(e22, nu, wall)
 
+    def partial_result(self) -> Result:
+        """The records so far (for writing a run that is still going)."""
+        e22, nu = self.moduli
+        return self._result(e22, nu, 0.0)
+
     def _result(self, e22, nu, wall):
         records = {c: np.array([r[c] for r in self.rows]) for c in COLUMN_NAMES}
         for c in ("state", "branch", "increment", "round", "bonds", "rattlers", "detachments",
-                  "attachments", "newton_its"):
+                  "attachments", "newton_its", "rung"):
             records[c] = records[c].astype(np.int64)
         if self.events:
             cols = [np.concatenate([e[k] for e in self.events]) for k in range(8)]
@@ -437,7 +470,7 @@ class Runner:
         last = self.rows[-1] if self.rows else None
         s = self.cfg
         summary = {
-            "outcome": self.outcome,
+            "outcome": self.outcome or "running",
             "reason": self.reason,
             "scheme": s.scheme.name,
             "control": s.load.control,
