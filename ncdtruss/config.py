@@ -47,6 +47,8 @@ class SpecimenConfig:
     index: int = -1              # >= 0: specimen `index` of the ensemble seeded by `seed`
                                  # (draws from SeedSequence(seed).spawn(...)[index])
     positions: str = ""          # CSV/NPZ file of particle positions instead of generating
+    min_distance: float = 1e-3   # hard-core exclusion, in units of min(ax, ay): no two
+                                 # particles closer (redrawn at generation; an error for a file)
 
 
 @dataclass
@@ -109,6 +111,8 @@ class Config:
         _check(s.ax > 0 and math.isfinite(s.ax), "specimen.ax", s.ax, "a positive number")
         _check(s.ay > 0 and math.isfinite(s.ay), "specimen.ay", s.ay, "a positive number")
         _check(0.0 <= s.disorder <= 1.0, "specimen.disorder", s.disorder, "a number in [0, 1]")
+        _check(0 <= s.min_distance < 0.5 and math.isfinite(s.min_distance), "specimen.min_distance",
+               s.min_distance, "a fraction of min(ax, ay) in [0, 0.5)")
         _check(s.seed >= 0, "specimen.seed", s.seed, "an integer >= 0")
         _check(s.index >= -1, "specimen.index", s.index, "-1 (a lone specimen) or an ensemble index >= 0")
         _check(s.connectivity > 0 and math.isfinite(s.connectivity), "specimen.connectivity",

@@ -30,6 +30,7 @@ import numpy as np
 from .attach_detach import update as ad_update
 from .bonds import Bonds, initial_bonds, interaction_radius
 from .config import Config
+from .element import geometry
 from .solver import Equilibrium, initial_moduli
 from .specimen import Specimen, generate, read_positions
 
@@ -85,9 +86,10 @@ def normalization(connectivity: float, ax: float, ay: float, c0: float = 1.0) ->
 
 def make_specimen(cfg: Config) -> Specimen:
     s = cfg.specimen
+    dmin = s.min_distance * min(s.ax, s.ay)
     if s.positions:
-        return read_positions(s.positions, None, None, s.ax, s.ay)
-    return generate(s.nx, s.ny, s.disorder, specimen_seed(s.seed, s.index), s.ax, s.ay)
+        return read_positions(s.positions, None, None, s.ax, s.ay, dmin)
+    return generate(s.nx, s.ny, s.disorder, specimen_seed(s.seed, s.index), s.ax, s.ay, dmin)
 
 
 def specimen_seed(seed: int, index: int = -1):
@@ -223,7 +225,23 @@ class Runner:
         self._apply_load(saved[2])
         self.load = saved[2]
         self._last_reason = reason
+        if reason == -4 and not np.isfinite(eq.residual(q0, self._sigma(load))).all():
+            self._finish("solver_failure", f"non-finite residual (NaN/Inf) in the state at load {load:.6g}"
+                                           f"{self._nonfinite_where()}")
         return False
+
+    def _nonfinite_where(self):
+        """Where a non-finite value comes from, for the failure message."""
+        bad = np.flatnonzero(~np.isfinite(self.x).all(axis=1))
+        if len(bad):
+            return f": particle {bad[0]} has a non-finite position"
+        b = self.bonds
+        _, d, _ = geometry(self.x, self.period, b.i, b.j, b.shift)
+        z = np.flatnonzero(~(d > 0) | ~(b.d0 > 0))
+        if len(z):
+            k = z[0]
+            return f": bond ({b.i[k]}, {b.j[k]}, shift {b.shift[k]}) has length {d[k]:.3g}, rest length {b.d0[k]:.3g}"
+        return ""
 
     # -- stage two: attach/detach ------------------------------------------------
     def apply_rules(self) -> bool:
@@ -274,13 +292,15 @@ class Runner:
         u = eq.energy(eq.pack(self.x, self.period))
         l0 = sp.period0
         row = dict(state=len(self.rows), branch=branch, increment=increment, round=rnd, load=self.load,
-                   sigma22=sigma, sigma22_norm=sigma / self.vfe, F=force, L=self.period, H=h,
+                   sigma22=sigma, sigma22_norm=sigma / self.vfe if self.vfe > 0 else math.nan, F=force, L=self.period, H=h,
                    eps11=math.log(self.period / l0), eps22=math.log(h / self.h0),
                    eps11_eng=self.period / l0 - 1.0, eps22_eng=h / self.h0 - 1.0,
                    bonds=len(self.bonds), rattlers=eq.dm.n_rattlers, detachments=self.n_det,
                    attachments=self.n_att, U=u, W=self.work, E_det=self.e_det, D=self.work - u,
                    newton_its=getattr(self, "_its", 0), rung=self._rung)
-        if not all(math.isfinite(v) for v in row.values() if isinstance(v, float)):
+        # (sigma22_norm is NaN by definition when the lambda = 0 lattice has no bonds: V_f E = 0)
+        if not all(math.isfinite(v) for k, v in row.items() if isinstance(v, float)
+                   and not (k == "sigma22_norm" and self.vfe == 0)):
             self._finish("solver_failure", f"non-finite value in the state at load {self.load:.6g}")
             return False
         self.rows.append(row)
@@ -329,6 +349,10 @@ class Runner:
             else:
                 mu *= 4.0
                 changed = False
+                if not math.isfinite(rnorm):
+                    self._finish("solver_failure", f"non-finite residual (NaN/Inf) in the descent at load "
+                                                   f"{load:.6g}{self._nonfinite_where()}")
+                    return False
                 if mu > 1e12:
                     self._finish("solver_failure", f"the descent at load {load:.6g} stalled "
                                                    f"(|R| = {rnorm:.3g})")
@@ -478,9 +502,13 @@ class Runner:
             "initial_bonds": int(self.rows[0]["bonds"]) if self.rows else len(self.bonds),
             "final_bonds": len(self.bonds),
             "E22": e22,
-            "E22_norm": e22 / self.vfe,
+            "E22_norm": e22 / self.vfe if self.vfe > 0 else math.nan,
             "nu": nu,
             "VfE": self.vfe,
+            # conditioning: the stiffest bond is c0/d0_min, the softest c0/d0_max
+            "min_rest_length": float(self.initial_bonds.d0.min()) if len(self.initial_bonds) else None,
+            "stiffness_contrast": float(self.initial_bonds.d0.max() / self.initial_bonds.d0.min())
+            if len(self.initial_bonds) else None,
             "detachments": self.n_det,
             "attachments": self.n_att,
             "states": len(self.rows),

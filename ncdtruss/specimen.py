@@ -64,11 +64,18 @@ class Specimen:
         return int(self.bottom[0])
 
 
-def generate(nx: int, ny: int, disorder: float, seed=0, ax: float = 1.0, ay: float = 1.0) -> Specimen:
+def generate(nx: int, ny: int, disorder: float, seed=0, ax: float = 1.0, ay: float = 1.0,
+             min_distance: float = 0.0) -> Specimen:
     """Generate a specimen (MODEL §1).
 
     ``seed`` is an int, a ``numpy.random.SeedSequence`` or a ``Generator``; the draws
     are ξ for all cells, then η, in particle order.
+
+    ``min_distance`` (a length) is a hard-core exclusion: while two particles are closer
+    than it, the later one of each such pair draws a new (ξ, η) from the same stream.
+    A specimen with no such pair is exactly the unconditioned draw. Near-coincident
+    particles make a bond with tiny d0, whose stiffness c0/d0 swamps the rest of the
+    network (docs/stability.md).
     """
     if isinstance(seed, np.random.Generator):
         rng = seed
@@ -79,10 +86,32 @@ def generate(nx: int, ny: int, disorder: float, seed=0, ax: float = 1.0, ay: flo
     eta = rng.random(nx * ny)
     x = (i + 0.5 + disorder * (xi - 0.5)) * ax
     y = (j + 0.5 + disorder * (eta - 0.5)) * ay
-    return Specimen(np.column_stack([x, y]), np.column_stack([i, j]).astype(np.int64), nx, ny, ax, ay)
+    pos = np.column_stack([x, y])
+    if min_distance > 0 and disorder > 0:
+        for _ in range(1000):
+            a, b, _d = close_pairs(pos, nx * ax, min_distance)
+            if len(a) == 0:
+                break
+            k = np.unique(np.maximum(a, b))
+            pos[k, 0] = (i[k] + 0.5 + disorder * (rng.random(len(k)) - 0.5)) * ax
+            pos[k, 1] = (j[k] + 0.5 + disorder * (rng.random(len(k)) - 0.5)) * ay
+        else:
+            raise InputError(f"specimen.min_distance = {min_distance}: no arrangement found with every pair "
+                             f"farther apart at disorder {disorder}; lower it")
+    return Specimen(pos, np.column_stack([i, j]).astype(np.int64), nx, ny, ax, ay)
 
 
-def read_positions(path: str, nx: int | None = None, ny: int | None = None, ax: float = 1.0, ay: float = 1.0) -> Specimen:
+def close_pairs(positions, period, distance):
+    """Pairs (a, b, d) of particles closer than ``distance`` (periodic in x)."""
+    from .bonds import pairs_within
+
+    a, b, _s, d = pairs_within(positions, period, distance)
+    keep = d < distance
+    return a[keep], b[keep], d[keep]
+
+
+def read_positions(path: str, nx: int | None = None, ny: int | None = None, ax: float = 1.0, ay: float = 1.0,
+                   min_distance: float = 0.0) -> Specimen:
     """Read particle positions from CSV (columns ``x,y``, header optional) or NPZ
     (array ``positions`` of shape (n, 2), or arrays ``x`` and ``y``).
 
@@ -148,6 +177,16 @@ def read_positions(path: str, nx: int | None = None, ny: int | None = None, ax: 
             f"positions file {path!r}: {len(pos)} particles for {nx} x {ny} = {nx * ny} cells; "
             f"cell ({missing % nx}, {missing // nx}) is empty"
         )
+    if min_distance > 0:
+        a, b, d = close_pairs(pos, nx * ax, min_distance)
+        if len(a):
+            wa = f"line {lines[a[0]]}" if lines is not None else f"row {a[0]}"
+            wb = f"line {lines[b[0]]}" if lines is not None else f"row {b[0]}"
+            raise InputError(
+                f"positions file {path!r}: the particles of {wa} and {wb} are {d[0]:.3g} apart, closer than "
+                f"specimen.min_distance = {min_distance:.3g} ({len(a)} such pair(s)); a bond that short "
+                "is c0/d0 stiff and ruins the conditioning (docs/stability.md). Move them apart, or set "
+                "specimen.min_distance = 0 to run anyway")
     # number particles row by row like generate()
     pos = pos[order]
     cell = np.column_stack([ci[order], cj[order]])
