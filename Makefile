@@ -14,12 +14,13 @@ export OMPI_ALLOW_RUN_AS_ROOT ?= 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM ?= 1
 export OMPI_MCA_rmaps_base_oversubscribe ?= 1
 
-.PHONY: demo test test-slow bench setup petsc clean distclean help
+.PHONY: demo test test-slow stress bench setup petsc clean distclean help
 
 help:
 	@echo "make demo      run the default specimen (output/demo/)"
 	@echo "make test      run the test suite (< 10 min)"
 	@echo "make test-slow run the long convergence studies too"
+	@echo "make stress    fuzz thousands of random specimens (about 20 min) and print the summary"
 	@echo "make bench     run benchmarks/newton_cost.py"
 	@echo "make setup     only install (Debian packages, .venv, the package)"
 
@@ -31,6 +32,19 @@ test: setup
 
 test-slow: setup
 	$(PY) -m pytest -q -m slow
+
+# Two fuzz processes with different seeds (one per core), NCD_FUZZ_EXAMPLES each.
+NCD_FUZZ_EXAMPLES ?= 1000
+stress: setup
+	@mkdir -p output/stress && rm -f output/stress/fuzz-*.jsonl
+	@for s in 1 2; do \
+	    NCD_FUZZ_PROFILE=stress NCD_FUZZ_EXAMPLES=$(NCD_FUZZ_EXAMPLES) NCD_FUZZ_LOG=output/stress/fuzz-$$s.jsonl \
+	    $(PY) -m pytest -q -p no:cacheprovider tests/test_fuzz.py --hypothesis-seed=$$s \
+	        > output/stress/pytest-$$s.log 2>&1 & \
+	done; fail=0; for j in $$(jobs -p); do wait $$j || fail=1; done; \
+	tail -n 3 output/stress/pytest-*.log; \
+	$(PY) benchmarks/stress_summary.py output/stress/fuzz-*.jsonl | tee output/stress/summary.txt; \
+	exit $$fail
 
 bench: setup
 	$(PY) benchmarks/newton_cost.py

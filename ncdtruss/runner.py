@@ -212,7 +212,7 @@ class Runner:
         self._apply_load(load)
         eq = self.equilibrium()
         if self.control == "stress" and not eq.top_loaded:
-            self._finish("mechanism", f"a top-row particle has no load path at load {load:.6g}")
+            self._no_load_path(load)
             return False
         q0 = eq.pack(self.x, self.period)
         q, ok, reason, its = eq.solve(q0, self._sigma(load))
@@ -229,6 +229,18 @@ class Runner:
             self._finish("solver_failure", f"non-finite residual (NaN/Inf) in the state at load {load:.6g}"
                                            f"{self._nonfinite_where()}")
         return False
+
+    def _no_load_path(self, load):
+        """A top-row particle with no bond path to the bottom cannot carry its share of
+        the load: at the start that is a mechanism; once loaded, the specimen has come
+        apart (the dead load accelerates it away), so the flow does not stop: runaway."""
+        lost = self.specimen.top[~self.eq.dm.active[self.specimen.top]]
+        if not self.rows:
+            self._finish("mechanism", f"top-row particle {lost[0]} has no load path to the bottom "
+                                      f"(load {load:.6g})")
+        else:
+            self._finish("runaway", f"separation at sigma22 = {self._sigma(load):.6g}: top-row particle "
+                                    f"{lost[0]} lost its load path to the bottom")
 
     def _nonfinite_where(self):
         """Where a non-finite value comes from, for the failure message."""
@@ -329,7 +341,7 @@ class Runner:
         for step in range(so.continuation_steps):
             eq = self.equilibrium()
             if self.control == "stress" and not eq.top_loaded:
-                self._finish("mechanism", f"a top-row particle lost its load path at load {load:.6g}")
+                self._no_load_path(load)
                 return False
             if eq.ndof == 0:
                 self._finish("mechanism", "no particle is left in the solve")
@@ -452,7 +464,7 @@ class Runner:
                     if (b, k) <= (b0, k0):
                         continue
                     start = a + (z - a) * (k - 1) / n
-                    target = a + (z - a) * k / n
+                    target = z if k == n else a + (z - a) * k / n  # the branch ends exactly on its target
                     if not self.advance(start, target, b, k):
                         break
                     done += 1

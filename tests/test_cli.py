@@ -68,3 +68,48 @@ def test_cli_runaway_exit_status(tmp_path):
     summ = read_summary(str(tmp_path / "r"))
     assert p.returncode == {"runaway": 3, "mechanism": 4}[summ["outcome"]]
     assert os.path.exists(tmp_path / "r" / "records.csv")
+
+
+def _bad_files(tmp_path):
+    two = tmp_path / "two.csv"
+    two.write_text("x,y\n0.5,0.5\n1.5,0.5\n0.6,0.4\n1.5,1.5\n")
+    cols = tmp_path / "cols.csv"
+    cols.write_text("x,z\n0.5,0.5\n")
+    bad_toml = tmp_path / "bad.toml"
+    bad_toml.write_text("[scheme]\nnam = 'relaxed'\n")
+    return two, cols, bad_toml
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["run", "--set", "specimen.disorder=1.2"], "specimen.disorder = 1.2"),
+    (["run", "--set", "specimen.connectivity=-1"], "specimen.connectivity"),
+    (["run", "--set", "specimen.connectivity=1.6", "--set", "specimen.nx=4"], "R = 2.263 < L/2"),
+    (["run", "--set", "material.detach_strain=-0.01"], "material.detach_strain"),
+    (["run", "--set", "specimen.ny=1"], "specimen.ny"),
+    (["run", "--set", "load.targets=[]"], "load.targets"),
+    (["run", "--set", "load.targets=[0.0,-0.01,-0.01]"], "successive targets that differ"),
+    (["run", "--set", "scheme.name=implicit"], "scheme.name = 'implicit'"),
+    (["run", "--set", "scheme.nme=relaxed"], "did you mean 'name'"),
+    (["run", "POSITIONS:two"], "both in cell (0, 0)"),
+    (["run", "POSITIONS:cols"], "needs columns 'x' and 'y'"),
+    (["run", "TOML"], "unknown key scheme.nam; did you mean 'name'"),
+    (["run", "--set", "output.write=png"], "output.write"),
+    (["run", "--checkpoint-every", "-2"], "output.checkpoint_every"),
+    (["ensemble", "--lambdas", "0.2,1.4"], "--lambdas: disorder 1.4 is not in [0, 1]"),
+    (["ensemble", "--lambdas", "a,b"], "--lambdas 'a,b'"),
+    (["ensemble", "--specimens", "0"], "--specimens = 0"),
+])
+def test_every_bad_input_is_one_clear_line_and_exit_2(tmp_path, capsys, args, needle):
+    two, cols, bad_toml = _bad_files(tmp_path)
+
+    subst = {"POSITIONS:two": ["--set", f"specimen.positions={two}"],
+             "POSITIONS:cols": ["--set", f"specimen.positions={cols}"], "TOML": [str(bad_toml)]}
+    argv = []
+    for a in args:
+        argv += subst.get(a, [a])
+    argv += ["-o", str(tmp_path / "out")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("ncdtruss: error: "), err
+    assert needle in err, err
+    assert not (tmp_path / "out" / "records.csv").exists()

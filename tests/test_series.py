@@ -1,0 +1,300 @@
+"""The time series (VTU/PVD and XDMF/HDF5) read back with VTK's own readers.
+
+Every check compares what ParaView's readers (pyvista's PVDReader and XdmfReader) see
+with the run's records, its event log, or the bond geometry recomputed from the file.
+"""
+import os
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+pv = pytest.importorskip("pyvista")
+pytest.importorskip("h5py")
+
+from ncdtruss import run  # noqa: E402
+from ncdtruss.bonds import pair_keys  # noqa: E402
+from ncdtruss.config import SERIES_FIELDS  # noqa: E402
+from ncdtruss.errors import InputError  # noqa: E402
+from ncdtruss.series import SeriesWriter, network_frame, observers_for  # noqa: E402
+from conftest import small_config  # noqa: E402
+
+
+def config(increments=20):
+    cfg = small_config()
+    cfg.load.increments = increments
+    return cfg
+
+
+class Spy:
+    """Keeps what the runner shows each observer: the number of seam bonds per state."""
+
+    def __init__(self):
+        self.seam = []
+        self.c0 = None
+
+    def on_state(self, runner, row):
+        self.seam.append(int((runner.bonds.shift != 0).sum()))
+        self.c0 = runner.c0
+
+
+class Interrupt:
+    """Raises KeyboardInterrupt after state ``at`` was recorded, and checks on the way that
+    the collection files parse after every state (they are rewritten as states are added)."""
+
+    def __init__(self, at, outdir, writer):
+        self.at, self.outdir, self.writer = at, outdir, writer
+
+    def on_state(self, runner, row):
+        if os.path.exists(os.path.join(self.outdir, "network.pvd")):
+            root = ET.parse(os.path.join(self.outdir, "network.pvd")).getroot()
+            assert len(list(root.iter("DataSet"))) == len(self.writer.written)
+        if row["state"] == self.at:
+            raise KeyboardInterrupt
+
+
+def states_of(reader):
+    return [int(round(t)) for t in reader.time_values]
+
+
+def read_pvd(path):
+    r = pv.PVDReader(path)
+    out = {}
+    for k, t in enumerate(r.time_values):
+        r.set_active_time_point(k)
+        out[int(round(t))] = r.read()[0]
+    return out
+
+
+def read_xdmf(path):
+    r = pv.XdmfReader(path)
+    out = {}
+    for t in r.time_values:
+        r.set_active_time_value(t)
+        m = r.read()
+        out[int(round(t))] = m[0] if isinstance(m, pv.MultiBlock) else m
+    return out
+
+
+@pytest.fixture(scope="module")
+def full(tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("series"))
+    spy = Spy()
+    writer = SeriesWriter(out, ("vtu", "xdmf"))
+    res = run(config(), observers=[writer, spy])
+    assert res.outcome == "completed"
+    assert res.summary["detachments"] > 5 and res.summary["attachments"] > 5   # the test is not vacuous
+    assert max(spy.seam) > 0
+    return out, res, spy, writer
+
+
+@pytest.mark.parametrize("fmt", ["pvd", "xdmf"])
+def test_every_state_matches_the_records(full, fmt):
+    out, res, spy, writer = full
+    meshes = (read_pvd if fmt == "pvd" else read_xdmf)(os.path.join(out, f"network.{fmt}"))
+    rec = res.records
+    n = res.specimen.n
+    assert sorted(meshes) == list(rec["state"]) == writer.written
+    x0 = res.specimen.positions
+    top = res.specimen.top
+    interior = np.setdiff1d(np.arange(n), np.concatenate([res.specimen.bottom, top]))
+    for k, m in meshes.items():
+        b, seam = rec["bonds"][k], spy.seam[k]
+        assert m.n_points == n + 2 * seam
+        assert m.n_cells == b + seam
+        fd = m.field_data
+        for key in ("sigma22", "eps22", "eps11", "L", "load"):
+            assert fd[key][0] == pytest.approx(rec[key][k], rel=1e-14, abs=1e-300), key
+        assert int(fd["state"][0]) == k
+        p = np.asarray(m.points)
+        pd, cd = m.point_data, m.cell_data
+        ghost = np.asarray(pd["ghost"])
+        assert (ghost[:n] == 0).all() and (ghost[n:] != 0).all()
+        # ghost points sit at their particle's periodic image
+        pid = np.asarray(pd["particle_id"])
+        assert np.array_equal(pid[:n], np.arange(n))
+        assert np.allclose(p[n:, 0], p[pid[n:], 0] + ghost[n:] * rec["L"][k], atol=1e-12)
+        assert np.allclose(p[n:, 1], p[pid[n:], 1], atol=1e-12)
+        # displacement is x - x0 for particles and images alike
+        u = np.asarray(pd["displacement"])
+        assert np.allclose(p[:n, :2] - u[:n, :2], x0, atol=1e-12)
+        assert np.allclose(u[n:], u[pid[n:]])
+        # each drawn segment has the bond's length: f = c0 (d - d0)/d0 recomputed from the file
+        conn = m.cells_dict[pv.CellType.LINE if fmt == "pvd" else pv.CellType.POLY_LINE]
+        d = np.linalg.norm(p[conn[:, 1]] - p[conn[:, 0]], axis=1)
+        d0 = np.asarray(cd["d0"])
+        f = np.asarray(cd["axial_force"])
+        assert np.allclose(f, spy.c0 * (d - d0) / d0, rtol=1e-9, atol=1e-12)
+        assert np.allclose(np.asarray(cd["strain"]), (d - d0) / d0, rtol=1e-9, atol=1e-12)
+        assert np.abs(f).max() > 0 or k == 0
+        # one cell per bond (the seam bonds twice): the distinct (i, j, shift) are the bond set
+        keys = pair_keys(np.asarray(cd["bond_i"]), np.asarray(cd["bond_j"]), np.asarray(cd["bond_shift"]), n)
+        assert len(np.unique(keys)) == b
+        # equilibrium: no net bond force on interior particles; on the top row the bonds
+        # carry the applied load F (stress control: F = sigma22 L)
+        net = np.asarray(pd["net_force"])
+        assert np.abs(net[interior]).max() < 1e-8
+        assert net[top, 1].sum() == pytest.approx(-rec["F"][k], rel=1e-7, abs=1e-12)
+        assert set(np.unique(np.asarray(pd["boundary"])[:n])) <= {0, 1, 2}
+        assert (np.asarray(pd["boundary"])[top] == 2).all()
+
+
+def test_topology_changes_are_in_the_file(full):
+    """The update after state s (events.csv rows with state s) shows in state s + 1: the
+    bond count changes by attachments - detachments, the attached flag marks exactly the
+    attached bonds, and the bonds missing from s + 1 are the detached ones."""
+    out, res, spy, writer = full
+    meshes = read_pvd(os.path.join(out, "network.pvd"))
+    n = res.specimen.n
+    ev = res.events
+    ekeys = pair_keys(ev["i"], ev["j"], ev["shift"], n)
+
+    def keys(m):
+        cd = m.cell_data
+        return np.unique(pair_keys(np.asarray(cd["bond_i"]), np.asarray(cd["bond_j"]),
+                                   np.asarray(cd["bond_shift"]), n))
+
+    # the update after the last state changes the bond set of no recorded state
+    changed = np.setdiff1d(np.unique(ev["state"]), [len(meshes) - 1])
+    assert len(changed) >= 5
+    for s in changed:
+        before, after = meshes[s], meshes[s + 1]
+        att = set(ekeys[(ev["state"] == s) & (ev["kind"] == "attach")])
+        det = set(ekeys[(ev["state"] == s) & (ev["kind"] == "detach")])
+        kb, ka = keys(before), keys(after)
+        assert len(ka) - len(kb) == len(att) - len(det)
+        assert set(np.setdiff1d(kb, ka)) == det
+        assert set(np.setdiff1d(ka, kb)) == att
+        cd = after.cell_data
+        flagged = pair_keys(np.asarray(cd["bond_i"]), np.asarray(cd["bond_j"]), np.asarray(cd["bond_shift"]),
+                            n)[np.asarray(cd["attached"]) == 1]
+        assert set(flagged) == att
+        born = np.asarray(cd["born"])[np.asarray(cd["attached"]) == 1]
+        assert (born == s).all()
+    quiet = np.setdiff1d(np.arange(1, len(meshes)), changed + 1)
+    assert all(np.asarray(meshes[k].cell_data["attached"]).sum() == 0 for k in quiet)
+
+
+def test_interrupted_run_leaves_a_series_that_opens(tmp_path):
+    out = str(tmp_path)
+    writer = SeriesWriter(out, ("vtu", "xdmf"))
+    res = run(config(), observers=[writer, Interrupt(5, out, writer)])
+    assert res.outcome == "interrupted"
+    assert len(res.records["state"]) == 6
+    for meshes in (read_pvd(os.path.join(out, "network.pvd")), read_xdmf(os.path.join(out, "network.xdmf"))):
+        assert sorted(meshes) == [0, 1, 2, 3, 4, 5]
+        assert meshes[5].field_data["sigma22"][0] == pytest.approx(res.records["sigma22"][5])
+        assert meshes[5].n_cells >= res.records["bonds"][5]
+
+
+def test_every_k_keeps_first_and_last_and_fields_are_only_those_asked(tmp_path):
+    out = str(tmp_path)
+    writer = SeriesWriter(out, ("vtu",), every=4, fields=["axial_force", "displacement"])
+    res = run(config(), observers=[writer, Interrupt(10, out, writer)])
+    assert res.outcome == "interrupted"
+    assert writer.written == [0, 4, 8, 10]          # 10 is the last state: written at close
+    assert not os.path.exists(os.path.join(out, "network.xdmf"))
+    meshes = read_pvd(os.path.join(out, "network.pvd"))
+    assert sorted(meshes) == [0, 4, 8, 10]
+    m = meshes[8]
+    assert set(m.point_data) == {"ghost", "displacement"}
+    assert set(m.cell_data) == {"bond_i", "bond_j", "bond_shift", "axial_force"}
+    assert m.field_data["eps22"][0] == pytest.approx(res.records["eps22"][8])
+    assert sorted(os.listdir(os.path.join(out, "vtu"))) == [f"network_{k:06d}.vtu" for k in (0, 4, 8, 10)]
+
+
+def test_topology_changes_option_writes_the_changed_states(tmp_path):
+    # a series an earlier run left here must not survive next to the new one
+    (tmp_path / "vtu").mkdir()
+    for stale in ("network.pvd", "vtu/network_000999.vtu", "records.csv"):
+        (tmp_path / stale).write_text("old")
+    writer = SeriesWriter(str(tmp_path), ("xdmf",), every=1000, topology_changes=True, fields=["attached"])
+    res = run(config(), observers=[writer])
+    last = int(res.records["state"][-1])
+    expected = sorted({0, last} | set((np.unique(res.events["state"]) + 1).tolist()) - {last + 1})
+    assert writer.written == expected
+    assert not (tmp_path / "network.pvd").exists() and not (tmp_path / "vtu/network_000999.vtu").exists()
+    assert (tmp_path / "records.csv").exists()       # only the series' own files are replaced
+    meshes = read_xdmf(str(tmp_path / "network.xdmf"))
+    assert sorted(meshes) == expected
+    assert set(meshes[expected[1]].cell_data) == {"bond_i", "bond_j", "bond_shift", "attached"}
+    n = res.specimen.n
+    ev = res.events
+    for prev, k in zip(expected[:-1], expected[1:]):
+        cd = meshes[k].cell_data
+        flagged = pair_keys(np.asarray(cd["bond_i"]), np.asarray(cd["bond_j"]), np.asarray(cd["bond_shift"]),
+                            n)[np.asarray(cd["attached"]) == 1]
+        since = (ev["state"] >= prev) & (ev["state"] < k) & (ev["kind"] == "attach")
+        assert set(flagged) <= set(pair_keys(ev["i"], ev["j"], ev["shift"], n)[since])
+        assert len(np.unique(flagged)) == since.sum() or k == last
+
+
+def test_attached_flag_spans_the_states_not_written():
+    """With every k, 'attached' marks everything attached since the previous *written* state."""
+    from ncdtruss.bonds import Bonds
+
+    x = np.array([[0.5, 0.5], [1.5, 0.5], [0.5, 1.5], [1.5, 1.6]])
+    bonds = Bonds([0, 0, 1, 0], [1, 2, 3, 1], [0, 0, 0, -1], [1.0, 1.0, 1.1, 2.9], [0, 0, 3, 7])
+    keys = pair_keys(np.array([1, 0]), np.array([3, 1]), np.array([0, -1]), 4)
+    fr = network_frame(x, 4.0, bonds, x, np.array([0, 1]), np.array([2, 3]), 1.0, SERIES_FIELDS, keys)
+    # 4 bonds + 1 seam segment; the seam bond (0, 1, -1) gives ghosts 1 -> x - L and 0 -> x + L
+    assert fr.cells.shape == (5, 2) and fr.points.shape == (6, 3)
+    assert np.array_equal(fr.cell_data["attached"], [0, 0, 1, 1, 1])
+    assert np.allclose(fr.points[4], [1.5 - 4.0, 0.5, 0]) and np.allclose(fr.points[5], [0.5 + 4.0, 0.5, 0])
+    assert np.array_equal(fr.cells[3], [0, 4]) and np.array_equal(fr.cells[4], [1, 5])
+    assert np.array_equal(fr.point_data["boundary"], [1, 1, 2, 2, 1, 1])
+
+
+def test_observers_for_and_bad_options(tmp_path):
+    cfg = config()
+    assert observers_for(cfg, str(tmp_path)) == []
+    cfg.output.write = ["vtu"]
+    cfg.output.every = 3
+    (ob,) = observers_for(cfg, str(tmp_path))
+    assert isinstance(ob, SeriesWriter) and ob.every == 3 and ob.fields == SERIES_FIELDS
+    assert not os.listdir(tmp_path)                  # nothing written before the first state
+    with pytest.raises(InputError, match="output.write"):
+        SeriesWriter(str(tmp_path), ("vtk",))
+    with pytest.raises(InputError, match="output.fields"):
+        SeriesWriter(str(tmp_path), ("vtu",), fields=["force"])
+
+
+class Recorder:
+    """Keeps what an observer sees at each state, to replay it to writers."""
+
+    def __init__(self):
+        self.states = []
+
+    def on_state(self, runner, row):
+        self.states.append(dict(x=runner.x.copy(), period=runner.period, bonds=runner.bonds.copy(), row=dict(row),
+                                detached_since=list(runner.detached_since),
+                                attached_since=list(runner.attached_since)))
+
+
+def replay(writer, res, recorded, states, close=True):
+    from types import SimpleNamespace
+
+    for k in states:
+        st = recorded[k]
+        fake = SimpleNamespace(specimen=res.specimen, c0=1.0, x=st["x"], period=st["period"], bonds=st["bonds"],
+                               detached_since=st["detached_since"], attached_since=st["attached_since"])
+        writer.on_state(fake, st["row"])
+    if close:
+        writer.close(fake)
+
+
+def test_a_restarted_run_continues_the_series(tmp_path):
+    """A run restarted from a checkpoint records states from k > 0 on: the writer keeps the
+    states before k that are in the directory and replaces the later ones."""
+    rec = Recorder()
+    res = run(config(), observers=[rec])
+    last = len(rec.states) - 1
+    out = str(tmp_path)
+    replay(SeriesWriter(out, ("vtu", "xdmf")), res, rec.states, range(0, 12), close=False)   # killed after 11
+    replay(SeriesWriter(out, ("vtu", "xdmf")), res, rec.states, range(8, last + 1))         # from a checkpoint
+    for meshes in (read_pvd(os.path.join(out, "network.pvd")), read_xdmf(os.path.join(out, "network.xdmf"))):
+        assert sorted(meshes) == list(range(last + 1))
+        for k, m in meshes.items():
+            assert m.field_data["sigma22"][0] == res.records["sigma22"][k]
+            assert m.n_cells == res.records["bonds"][k] + int((rec.states[k]["bonds"].shift != 0).sum())
+    assert len(os.listdir(os.path.join(out, "vtu"))) == last + 1
