@@ -31,7 +31,7 @@ from .attach_detach import update as ad_update
 from .bonds import Bonds, initial_bonds, interaction_radius
 from .config import Config
 from .element import geometry
-from .solver import Equilibrium, initial_moduli
+from .solver import RESIDUAL_FLOOR, Equilibrium, initial_moduli
 from .specimen import Specimen, generate, read_positions
 
 OUTCOMES = ("completed", "runaway", "mechanism", "solver_failure", "interrupted")
@@ -365,6 +365,12 @@ class Runner:
                     self._finish("solver_failure", f"non-finite residual (NaN/Inf) in the descent at load "
                                                    f"{load:.6g}{self._nonfinite_where()}")
                     return False
+                if rnorm <= RESIDUAL_FLOOR * self.c0:  # no step lowers the energy: at the floor
+                    mu = 1e-2
+                    if not self.apply_rules():
+                        self._its = 0
+                        return True
+                    continue
                 if mu > 1e12:
                     self._finish("solver_failure", f"the descent at load {load:.6g} stalled "
                                                    f"(|R| = {rnorm:.3g})")

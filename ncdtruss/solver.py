@@ -35,6 +35,11 @@ SNES_RTOL = 1e-10
 SNES_ATOL = 1e-12
 SNES_STOL = 1e-14
 SNES_MAX_IT = 50
+# A state whose residual 2-norm is below RESIDUAL_FLOOR * c0 is an equilibrium even when
+# Newton stopped without meeting its tolerances (a line search that cannot go below the
+# rounding floor next to a nearly floppy mode): three orders above SNES_ATOL, far below
+# any bond force that matters (c0 S >= 1e-4 c0 in practice).
+RESIDUAL_FLOOR = 1e-9
 
 
 class Equilibrium:
@@ -193,6 +198,10 @@ class Equilibrium:
         if history:
             self.history = np.asarray(snes.getConvergenceHistory()[0], float)
         ok = reason > 0 and np.isfinite(q).all()
+        if not ok and np.isfinite(q).all():
+            fnorm = snes.getFunctionNorm()
+            if np.isfinite(fnorm) and fnorm <= RESIDUAL_FLOOR * self.c0:
+                ok = True  # at the rounding floor: accepted (docs/stability.md)
         return q, bool(ok), int(reason), int(its)
 
     def linear_solve(self, data, rhs):
