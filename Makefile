@@ -14,13 +14,14 @@ export OMPI_ALLOW_RUN_AS_ROOT ?= 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM ?= 1
 export OMPI_MCA_rmaps_base_oversubscribe ?= 1
 
-.PHONY: demo test test-slow stress bench setup petsc clean distclean help
+.PHONY: demo test test-slow stress paper bench setup petsc clean distclean help
 
 help:
 	@echo "make demo      run the default specimen (output/demo/)"
 	@echo "make test      run the test suite (< 10 min)"
 	@echo "make test-slow run the long convergence studies too"
 	@echo "make stress    fuzz thousands of random specimens (about 20 min) and print the summary"
+	@echo "make paper     regenerate the paper's Figs 5-8 and docs/results.md (200 specimens per lambda)"
 	@echo "make bench     run benchmarks/newton_cost.py"
 	@echo "make setup     only install (Debian packages, .venv, the package)"
 
@@ -32,6 +33,9 @@ test: setup
 
 test-slow: setup
 	$(PY) -m pytest -q -m slow
+
+paper: setup
+	$(VENV)/bin/ncdtruss paper --jobs 2 --docs -o output/paper
 
 # Two fuzz processes with different seeds (one per core), NCD_FUZZ_EXAMPLES each.
 NCD_FUZZ_EXAMPLES ?= 1000

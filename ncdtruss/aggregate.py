@@ -31,11 +31,14 @@ from .ensemble import read_specimen
 OUTCOME_ORDER = ("completed", "runaway", "mechanism", "solver_failure", "failed")
 SPECIMEN_COLUMNS = ["lambda", "index", "outcome", "E22", "E22_norm", "nu", "initial_bonds", "final_bonds",
                     "detachments", "attachments", "residual_eps11", "residual_eps22", "plastic_energy",
-                    "E_det", "plastic_poisson", "final_sigma22", "runaway_sigma22", "states",
+                    "E_det", "plastic_poisson", "final_sigma22", "runaway_sigma22", "first_detachment_sigma22",
+                    "horizontal_bond_fraction", "detached_horizontal_fraction", "attached_horizontal_fraction",
+                    "min_rest_length", "states",
                     "newton_iterations"]  # no wall times: the tables are identical however they were computed
 # quantities averaged over completed specimens in summary.csv
 COMPLETED_STATS = ["detachments", "attachments", "residual_eps11", "residual_eps22", "plastic_energy",
-                   "E_det", "plastic_poisson", "final_bonds"]
+                   "E_det", "plastic_poisson", "final_bonds", "first_detachment_sigma22",
+                   "detached_horizontal_fraction", "attached_horizontal_fraction", "horizontal_bond_fraction"]
 ALL_STATS = ["E22", "E22_norm", "nu", "initial_bonds"]
 HISTORY_STATS = ["load", "sigma22", "sigma22_norm", "eps11", "eps22", "bonds", "rattlers", "detachments",
                  "attachments", "U", "W", "D", "E_det"]

@@ -123,7 +123,7 @@ def build_parser():
     e.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
     e.set_defaults(func=_cmd_ensemble)
-    for name in ("render", "plots"):  # subcommands defined next to their code
+    for name in ("render", "plots", "paper"):  # subcommands defined next to their code
         mod = importlib.import_module(f".{name}", __package__)
         mod.add_parser(sub)
     return p

@@ -61,7 +61,7 @@ def _base_dict(base: Config) -> dict:
     return d
 
 
-def run_specimen(base_dict: dict, lam: float, k: int, root: str) -> dict:
+def run_specimen(base_dict: dict, lam: float, k: int, root: str, keep_records: bool = True) -> dict:
     """Run one specimen and write its records and summary; returns the summary.
     Never raises for a failed run: the failure is the recorded outcome."""
     from .io import atomic_write, records_csv, _jsonable
@@ -74,7 +74,8 @@ def run_specimen(base_dict: dict, lam: float, k: int, root: str) -> dict:
         res = run(cfg)
         summary = dict(res.summary)
         os.makedirs(out, exist_ok=True)
-        atomic_write(os.path.join(out, "records.csv"), records_csv(res.records))
+        if keep_records:
+            atomic_write(os.path.join(out, "records.csv"), records_csv(res.records))
     except KeyboardInterrupt:
         raise
     except Exception as e:  # noqa: BLE001 - recorded, the ensemble goes on
@@ -170,8 +171,9 @@ class _Bar:
 
 
 def run_ensemble(base: Config, lambdas, specimens: int, root: str, jobs: int = 1, petsc_args=(),
-                 progress: bool = True, log=print):
-    """Run (or resume) an ensemble; returns the aggregate tables (on rank 0; None elsewhere)."""
+                 progress: bool = True, log=print, keep_records: bool = True):
+    """Run (or resume) an ensemble; returns the aggregate tables (on rank 0; None elsewhere).
+    ``keep_records = False`` keeps only each specimen's summary (no mean history)."""
     from .aggregate import aggregate, write_aggregate
 
     lambdas = [float(v) for v in lambdas]
@@ -209,7 +211,7 @@ def run_ensemble(base: Config, lambdas, specimens: int, root: str, jobs: int = 1
         bar = _Bar(len(mine), progress and rank == 0)
         try:
             for lam, k in mine:
-                bar.advance(run_specimen(bd, lam, k, root))
+                bar.advance(run_specimen(bd, lam, k, root, keep_records))
         except KeyboardInterrupt:
             interrupted = True
         finally:
@@ -219,13 +221,13 @@ def run_ensemble(base: Config, lambdas, specimens: int, root: str, jobs: int = 1
         bar = _Bar(len(pending), progress)
         try:
             for lam, k in pending:
-                bar.advance(run_specimen(bd, lam, k, root))
+                bar.advance(run_specimen(bd, lam, k, root, keep_records))
         except KeyboardInterrupt:
             interrupted = True
         finally:
             bar.stop()
     else:
-        interrupted = _run_pool(bd, pending, root, jobs, petsc_args, progress)
+        interrupted = _run_pool(bd, pending, root, jobs, petsc_args, progress, keep_records)
     wall = time.perf_counter() - t0
     if rank != 0:
         return None
@@ -236,6 +238,8 @@ def run_ensemble(base: Config, lambdas, specimens: int, root: str, jobs: int = 1
     tables = aggregate(root, lambdas, specimens)
     write_aggregate(tables, os.path.join(root, "aggregate"))
     tables["wall_time_s"] = wall
+    tables["root"] = root
+    tables["n_specimens"] = specimens
     return tables
 
 
@@ -245,7 +249,7 @@ def _mpi_lor():
     return MPI.LOR
 
 
-def _run_pool(bd, pending, root, jobs, petsc_args, progress) -> bool:
+def _run_pool(bd, pending, root, jobs, petsc_args, progress, keep_records=True) -> bool:
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
@@ -254,7 +258,7 @@ def _run_pool(bd, pending, root, jobs, petsc_args, progress) -> bool:
     ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init,
                              initargs=(tuple(petsc_args),))
     try:
-        futs = {ex.submit(run_specimen, bd, lam, k, root): (lam, k) for lam, k in pending}
+        futs = {ex.submit(run_specimen, bd, lam, k, root, keep_records): (lam, k) for lam, k in pending}
         for f in as_completed(futs):
             try:
                 s = f.result()

@@ -491,6 +491,31 @@ class Runner:
         self._drop_eq()
         return self._result(e22, nu, wall)
 
+    def _direction_stats(self, events, records):
+        """Loading-direction dependence of the events (paper 4.2, item 5): the share of
+        "horizontal" bonds (|cos| > 1/sqrt 2 in the initial geometry) among all initial
+        bonds, among detached and among attached bonds; and the stress of the first
+        detachment (the onset of plasticity)."""
+        sp = self.specimen
+        x0 = sp.positions
+
+        def horizontal(i, j, s):
+            r = x0[j] - x0[i]
+            r[:, 0] += s * sp.period0
+            return np.abs(r[:, 0]) > np.abs(r[:, 1])
+
+        b = self.initial_bonds
+        out = {"horizontal_bond_fraction": float(horizontal(b.i, b.j, b.shift).mean()) if len(b) else None}
+        for kind in ("detach", "attach"):
+            m = events["kind"] == kind if len(events["state"]) else np.zeros(0, bool)
+            out[f"{kind}ed_horizontal_fraction"] = (
+                float(horizontal(events["i"][m], events["j"][m], events["shift"][m]).mean()) if m.any() else None)
+        det = records["detachments"] if len(records["state"]) else np.zeros(0)
+        first = np.flatnonzero(det > 0)
+        # the state before the first one that counts a detachment is where it happened
+        out["first_detachment_sigma22"] = float(records["sigma22"][first[0] - 1]) if len(first) else None
+        return out
+
     def partial_result(self) -> Result:
         """The records so far (for writing a run that is still going)."""
         e22, nu = self.moduli
@@ -546,6 +571,7 @@ class Runner:
             })
         if self.outcome == "runaway":
             summary["runaway_sigma22"] = self._sigma(self.load)
+        summary.update(self._direction_stats(events, records))
         return Result(records, events, summary, self.specimen, self.bonds, self.x.copy(), self.period)
 
 
