@@ -30,7 +30,8 @@ from .specimen import Specimen
 CHECKPOINT = "checkpoint.npz"
 FORMAT = 1
 _BOND_FIELDS = ("i", "j", "shift", "d0", "born")
-_SCALARS = ("period", "load", "n_det", "n_att", "e_det", "work", "newton_total", "_its")
+_SCALARS = ("period", "load", "n_det", "n_att", "e_det", "work", "newton_total", "_its", "avalanche",
+            "_new_avalanche", "_elastic_since_record")
 
 
 def _bonds_arrays(prefix, b: Bonds, out):
@@ -73,7 +74,7 @@ def save(runner: Runner, path: str) -> None:
         out[f"rec_{c}"] = rec.records[c]
     for k, col in (enumerate(zip(*r.events)) if r.events else []):
         out[f"ev_{k}"] = np.concatenate(col)
-    out["n_event_cols"] = np.array(8 if r.events else 0)
+    out["n_event_cols"] = np.array(len(r.events[0]) if r.events else 0)
     out["rungs"] = np.array(json.dumps(r.rungs))
     buf = _io.BytesIO()
     np.savez(buf, **out)
@@ -116,7 +117,7 @@ def restore(run_dir: str, progress=None, observers=(), hooks=()) -> Runner:
     nrows = len(z["rec_state"])
     r.rows = [{c: z[f"rec_{c}"][k].item() for c in COLUMN_NAMES} for k in range(nrows)]
     if int(z["n_event_cols"]):
-        r.events = [tuple(z[f"ev_{k}"] for k in range(8))]
+        r.events = [tuple(z[f"ev_{k}"] for k in range(int(z["n_event_cols"])))]
     if "eq_x" in z:  # rebuild the equilibrium at the positions it was built at
         x_now, p_now = r.x, r.period
         r.x, r.period = z["eq_x"].copy(), float(z["eq_period"])

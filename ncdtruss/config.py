@@ -24,7 +24,7 @@ else:  # pragma: no cover
 
 from .errors import InputError
 
-SCHEMES = ("staggered", "relaxed")
+SCHEMES = ("staggered", "relaxed", "event")
 CONTROLS = ("stress", "strain")
 REATTACH = ("immediate", "after_leaving")
 STRESS_UNITS = ("raw", "normalized")
@@ -74,7 +74,9 @@ class LoadConfig:
 class SchemeConfig:
     name: str = "relaxed"        # "staggered" (the paper's) or "relaxed"
     reattach: str = "immediate"  # "immediate" (literal eq 17) or "after_leaving"
-    max_rounds: int = 10000      # bound on update rounds at one load (relaxed)
+    max_rounds: int = 10000      # bound on update rounds at one load (relaxed, event)
+    max_step: float = 0.05       # event: largest load step along the path, as a fraction of the branch
+    load_tol: float = 1e-9       # event: tolerance on the event load, as a fraction of the branch
 
 
 @dataclass
@@ -136,6 +138,9 @@ class Config:
         _check(sc.name in SCHEMES, "scheme.name", sc.name, f"one of {SCHEMES}")
         _check(sc.reattach in REATTACH, "scheme.reattach", sc.reattach, f"one of {REATTACH}")
         _check(sc.max_rounds >= 1, "scheme.max_rounds", sc.max_rounds, "an integer >= 1")
+        _check(0 < sc.max_step <= 1, "scheme.max_step", sc.max_step, "a fraction of the branch in (0, 1]")
+        _check(0 < sc.load_tol < sc.max_step, "scheme.load_tol", sc.load_tol,
+               "a fraction of the branch in (0, scheme.max_step)")
         _check(so.max_halvings >= 0, "solver.max_halvings", so.max_halvings, "an integer >= 0")
         _check(so.runaway_strain > 0, "solver.runaway_strain", so.runaway_strain, "a positive number")
         o = self.output

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .attach_detach import update as ad_update
-from .bonds import Bonds, initial_bonds, interaction_radius
+from .bonds import Bonds, initial_bonds, interaction_radius, pair_keys, pairs_within
 from .config import Config
 from .element import geometry
 from .solver import RESIDUAL_FLOOR, Equilibrium, initial_moduli
@@ -65,7 +65,7 @@ COLUMNS = [
                   "2 energy-descent continuation (docs/stability.md)"),
 ]
 COLUMN_NAMES = [c[0] for c in COLUMNS]
-EVENT_COLUMNS = ["state", "load", "kind", "i", "j", "shift", "d", "d0"]
+EVENT_COLUMNS = ["state", "load", "kind", "i", "j", "shift", "d", "d0", "avalanche"]
 
 
 def normalization(connectivity: float, ax: float, ay: float, c0: float = 1.0) -> float:
@@ -164,6 +164,9 @@ class Runner:
         self._last_detached = False
         self._its = 0
         self._rung = 0
+        self._elastic_since_record = False
+        self.avalanche = 0          # id of the current avalanche (events at one load)
+        self._new_avalanche = True
         self.rungs = {"halvings": 0, "continuations": 0, "descent_steps": 0}
         self.progress = progress
         self._top_y0 = sp.positions[sp.top, 1].copy()
@@ -265,6 +268,9 @@ class Runner:
         self.blocked = up.blocked
         self._last_detached = len(up.detached) > 0
         if up.changed:
+            if self._new_avalanche:
+                self.avalanche += 1
+                self._new_avalanche = False
             self.n_det += len(up.detached)
             self.n_att += len(up.attached)
             self.e_det += up.detached_energy
@@ -275,11 +281,12 @@ class Runner:
             if len(up.detached):
                 dt = up.detached
                 self.events.append((np.full(len(dt), state), np.full(len(dt), self.load), np.zeros(len(dt), int),
-                                    dt.i, dt.j, dt.shift, up.detached_length, dt.d0))
+                                    dt.i, dt.j, dt.shift, up.detached_length, dt.d0,
+                                    np.full(len(dt), self.avalanche)))
             if len(up.attached):
                 at = up.attached
                 self.events.append((np.full(len(at), state), np.full(len(at), self.load), np.ones(len(at), int),
-                                    at.i, at.j, at.shift, at.d0, at.d0))
+                                    at.i, at.j, at.shift, at.d0, at.d0, np.full(len(at), self.avalanche)))
             self.bonds = up.bonds
             self._drop_eq()
         else:
@@ -298,10 +305,17 @@ class Runner:
             force = float(forces[sp.top, 1].sum())
             sigma = force / self.period
         h = self._height(self.x)
+        u = eq.energy(eq.pack(self.x, self.period))
         if self.rows:
             prev = self.rows[-1]
-            self.work += 0.5 * (prev["F"] + force) * (h - prev["H"])
-        u = eq.energy(eq.pack(self.x, self.period))
+            if self._elastic_since_record:
+                # along an equilibrium path with a frozen bond set dU = F dH exactly (the
+                # bottom is fixed in y and the seam carries no net force): the event scheme
+                # gets W without quadrature error between events
+                self.work += u - prev["U"]
+            else:
+                self.work += 0.5 * (prev["F"] + force) * (h - prev["H"])
+        self._elastic_since_record = False
         l0 = sp.period0
         row = dict(state=len(self.rows), branch=branch, increment=increment, round=rnd, load=self.load,
                    sigma22=sigma, sigma22_norm=sigma / self.vfe if self.vfe > 0 else math.nan, F=force, L=self.period, H=h,
@@ -388,6 +402,7 @@ class Runner:
         """Record the equilibrium just found and run the scheme's updates at this load."""
         if not self.record(branch, increment, 0):
             return False
+        self._new_avalanche = True
         changed = self.apply_rules()
         if self.cfg.scheme.name == "staggered":
             return True
@@ -441,6 +456,145 @@ class Runner:
                 return True
             cur = nxt
 
+    # -- the event scheme (MODEL §5) ------------------------------------------------
+    def event_value(self, cand) -> float:
+        """max over the pending-event functions at the current state: the largest bond
+        strain minus S (active bonds, tension), and (R − d)/R over the non-bonded candidate
+        pairs. Negative: no event is due; the first to reach zero is the next event."""
+        eq = self.equilibrium()
+        b = self.bonds
+        ab = eq.dm.active_bonds
+        g = -math.inf
+        if ab.any():
+            _, d, _ = geometry(self.x, self.period, b.i[ab], b.j[ab], b.shift[ab])
+            g = float(np.max((d - b.d0[ab]) / b.d0[ab])) - self.cfg.material.detach_strain
+        if len(cand[0]):
+            _, d, _ = geometry(self.x, self.period, *cand)
+            g = max(g, float(np.max((self.radius - d) / self.radius)))
+        return g
+
+    def _candidates(self):
+        """Non-bonded pairs that may come within R during the next step (a Verlet list
+        with a skin of 0.2 R, checked against the largest displacement of the step)."""
+        n = self.specimen.n
+        ci, cj, cs, _ = pairs_within(self.x, self.period, 1.2 * self.radius)
+        keys = pair_keys(ci, cj, cs, n)
+        new = ~np.isin(keys, self.bonds.keys(n))
+        if self.cfg.scheme.reattach == "after_leaving" and len(self.blocked):
+            new &= ~np.isin(keys, self.blocked)
+        return ci[new], cj[new], cs[new]
+
+    def advance_event(self, start, target, branch, increment) -> bool:
+        """From the equilibrium at ``start`` to ``target``: steps of at most
+        ``scheme.max_step`` (of the branch); when the event functions change sign within a
+        step, the load of the first event is found by a safeguarded secant (Illinois)
+        iteration to ``scheme.load_tol``, each evaluation one Newton solve warm-started from
+        the nearer end of the bracket; the event is applied there and relaxed at that load
+        (an avalanche), and the path goes on."""
+        sc = self.cfg.scheme
+        so = self.cfg.solver
+        a, z = self._branch_ends
+        span = abs(z - a)
+        hmax = sc.max_step * span
+        tol = sc.load_tol * span
+        sgn = 1.0 if target > start else -1.0
+        cur = start
+        step = hmax
+        halvings = 0
+        while True:
+            if self.outcome is not None:
+                return False
+            remaining = abs(target - cur)
+            if remaining <= 1e-15 * max(span, 1.0):
+                return True
+            nxt = target if remaining <= step * (1 + 1e-9) else cur + sgn * step
+            lo_state = (self.x.copy(), self.period, cur)
+            cand = self._candidates()
+            g_lo = self.event_value(cand)
+            if g_lo > 0.0:  # an event is due here already (e.g. after the descent path)
+                if not self.settle(cur, branch, increment):
+                    return False
+                if self.event_value(self._candidates()) > 0.0:
+                    self._finish("solver_failure", f"events still pending after relaxing at load {cur:.6g}")
+                    return False
+                continue
+            self._rung = 1 if halvings else 0
+            if not self.try_solve(nxt):
+                if self.outcome is not None:
+                    return False
+                if halvings < so.max_halvings:
+                    step *= 0.5
+                    halvings += 1
+                    self.rungs["halvings"] += 1
+                    continue
+                if not self.continuation(nxt):
+                    return False
+                self._rung = 2
+                if not self.settle(nxt, branch, increment):
+                    return False
+                cur, step, halvings = nxt, hmax, 0
+                continue
+            if np.abs(self.x - lo_state[0]).max() > 0.1 * self.radius:  # moved past the skin: re-check
+                cand = self._candidates()
+            g_hi = self.event_value(cand)
+            if g_hi <= 0.0:  # no event in this step
+                self._elastic_since_record = True
+                cur = nxt
+                if nxt == target:
+                    return self.settle(nxt, branch, increment)
+                continue
+            hi = self._bracket_event(lo_state, (self.x.copy(), self.period, nxt), g_lo, g_hi, cand, tol)
+            if hi is None:
+                return False
+            self._elastic_since_record = True
+            if not self.settle(hi, branch, increment):
+                return False
+            cur = hi
+            if hi == target:
+                return True
+
+    def _bracket_event(self, lo, hi, g_lo, g_hi, cand, tol):
+        """Shrink [lo, hi] (g_lo <= 0 < g_hi) to width <= tol; leave the runner in the
+        equilibrium at the right end (the event just happened) and return its load."""
+        side = 0
+        for _ in range(200):
+            if abs(hi[2] - lo[2]) <= tol:
+                break
+            # Illinois: secant on the two ends, halving the weight of an end kept twice
+            t = g_lo / (g_lo - g_hi) if g_hi != g_lo else 0.5
+            t = min(max(t, 0.02), 0.98)
+            lam = lo[2] + t * (hi[2] - lo[2])
+            near = lo if t < 0.5 else hi
+            self.x, self.period = near[0].copy(), near[1]
+            if not self.try_solve(lam):
+                if self.outcome is not None:
+                    return None
+                hi = (None, None, lam)  # no equilibrium there: the event (or a limit point) is before
+                g_hi = abs(g_lo) + 1.0
+                side = 0
+                continue
+            g = self.event_value(cand)
+            state = (self.x.copy(), self.period, lam)
+            if g > 0.0:
+                hi, g_hi = state, g
+                if side == 1:
+                    g_lo *= 0.5
+                side = 1
+            else:
+                lo, g_lo = state, g
+                if side == -1:
+                    g_hi *= 0.5
+                side = -1
+        if hi[0] is None:  # the right end has no state: solve there from the left end
+            self.x, self.period = lo[0].copy(), lo[1]
+            if not self.try_solve(hi[2]):
+                if self.outcome is None and not self.continuation(hi[2]):
+                    return None
+            return hi[2]
+        self.x, self.period = hi[0].copy(), hi[1]
+        self._apply_load(hi[2])
+        return hi[2]
+
     def run(self) -> Result:
         """Run the load history from the start, or from ``self.position`` after
         :func:`ncdtruss.checkpoint.restore`."""
@@ -471,7 +625,9 @@ class Runner:
                         continue
                     start = a + (z - a) * (k - 1) / n
                     target = z if k == n else a + (z - a) * k / n  # the branch ends exactly on its target
-                    if not self.advance(start, target, b, k):
+                    self._branch_ends = (a, z)
+                    step_fn = self.advance_event if cfg.scheme.name == "event" else self.advance
+                    if not step_fn(start, target, b, k):
                         break
                     done += 1
                     self.position = (b, k)
@@ -527,12 +683,12 @@ class Runner:
                   "attachments", "newton_its", "rung"):
             records[c] = records[c].astype(np.int64)
         if self.events:
-            cols = [np.concatenate([e[k] for e in self.events]) for k in range(8)]
+            cols = [np.concatenate([e[k] for e in self.events]) for k in range(len(EVENT_COLUMNS))]
         else:
-            cols = [np.zeros(0)] * 8
+            cols = [np.zeros(0)] * len(EVENT_COLUMNS)
         events = dict(zip(EVENT_COLUMNS, cols))
         events["kind"] = np.where(np.asarray(events["kind"]) == 0, "detach", "attach") if len(cols[0]) else np.zeros(0, str)
-        for c in ("state", "i", "j", "shift"):
+        for c in ("state", "i", "j", "shift", "avalanche"):
             events[c] = np.asarray(events[c], dtype=np.int64)
         last = self.rows[-1] if self.rows else None
         s = self.cfg

@@ -199,7 +199,7 @@ class Equilibrium:
             self.history = np.asarray(snes.getConvergenceHistory()[0], float)
         ok = reason > 0 and np.isfinite(q).all()
         if not ok and np.isfinite(q).all():
-            fnorm = snes.getFunctionNorm()
+            fnorm = float(np.linalg.norm(self.residual(q)))  # recomputed: SNES may keep a stale norm
             if np.isfinite(fnorm) and fnorm <= RESIDUAL_FLOOR * self.c0:
                 ok = True  # at the rounding floor: accepted (docs/stability.md)
         return q, bool(ok), int(reason), int(its)

@@ -88,7 +88,7 @@ def test_no_load_path_is_a_mechanism():
     cfg = small_config(specimen__connectivity=0.5)  # R below the spacing: no bonds at all
     res = run(cfg)
     assert res.outcome == "mechanism"
-    assert "load path" in res.summary["reason"]
+    assert "no load path" in res.summary["reason"]
 
 
 def test_non_finite_state_stops_the_specimen_with_a_reason(monkeypatch):
