@@ -352,6 +352,7 @@ class Runner:
         mu = 1e-2
         tol = 1e-7 * self.c0
         since_try = 0
+        wait = 0  # descent steps before the next Newton try (doubles after each failed try)
         for step in range(so.continuation_steps):
             eq = self.equilibrium()
             if self.control == "stress" and not eq.top_loaded:
@@ -389,11 +390,16 @@ class Runner:
                     self._finish("solver_failure", f"the descent at load {load:.6g} stalled "
                                                    f"(|R| = {rnorm:.3g})")
                     return False
-            if not changed and (rnorm < tol or since_try >= 25):
+            if accepted and not changed and rnorm <= RESIDUAL_FLOOR * self.c0:
+                return True  # the descent itself reached an equilibrium (to the floor)
+            if not changed and (rnorm < tol or since_try >= 25) and since_try >= wait:
                 since_try = 0
                 if self.try_solve(load):
+                    wait = 0
                     if not self.apply_rules():
                         return True
+                else:  # Newton cannot finish here (a floppy mode): descend longer before trying again
+                    wait = max(1, 2 * wait)
         self._finish("solver_failure", f"no equilibrium at load {load:.6g} after "
                                        f"{so.continuation_steps} descent steps")
         return False

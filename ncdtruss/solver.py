@@ -170,7 +170,19 @@ class Equilibrium:
         snes.setJacobian(self._snes_jacobian, self.A.mat)
         ksp = snes.getKSP()
         ksp.setType("preonly")
-        ksp.getPC().setType("lu")
+        pc = ksp.getPC()
+        pc.setType("lu")
+        if self.prefix == PREFIX:
+            # A zero pivot means a floppy mode the local rigidity check did not catch (a
+            # cluster that can move without stretching a bond). It carries no force, so
+            # the residual has no component along it and any step along it is as good as
+            # another: shift the zero pivot instead of failing the linear solve
+            # (docs/stability.md; measured there). Convergence is still judged on |R|.
+            # (petsc4py 3.18 has no PC.setFactorShiftType: set the default in the options
+            # database unless the user gave one, e.g. -ncd_pc_factor_shift_type none)
+            opts = PETSc.Options()
+            if not opts.hasName(self.prefix + "pc_factor_shift_type"):
+                opts.setValue(self.prefix + "pc_factor_shift_type", "nonzero")
         snes.setFromOptions()
         self._snes = snes
 
