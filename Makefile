@@ -14,7 +14,7 @@ export OMPI_ALLOW_RUN_AS_ROOT ?= 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM ?= 1
 export OMPI_MCA_rmaps_base_oversubscribe ?= 1
 
-.PHONY: demo test test-slow stress paper bench setup petsc clean distclean help
+.PHONY: demo test test-slow stress paper bench bench-accuracy setup petsc clean distclean help
 
 help:
 	@echo "make demo      run the default specimen (output/demo/)"
@@ -23,6 +23,7 @@ help:
 	@echo "make stress    fuzz thousands of random specimens (about 20 min) and print the summary"
 	@echo "make paper     regenerate the paper's Figs 5-8 and docs/results.md (200 specimens per lambda)"
 	@echo "make bench     run benchmarks/newton_cost.py"
+	@echo "make bench-accuracy  run time against error for every scheme (benchmarks/work_precision.py)"
 	@echo "make setup     only install (Debian packages, .venv, the package)"
 
 demo: setup
@@ -49,6 +50,9 @@ stress: setup
 	tail -n 3 output/stress/pytest-*.log; \
 	$(PY) benchmarks/stress_summary.py output/stress/fuzz-*.jsonl | tee output/stress/summary.txt; \
 	exit $$fail
+
+bench-accuracy: setup
+	$(PY) benchmarks/work_precision.py -o output/bench
 
 bench: setup
 	$(PY) benchmarks/newton_cost.py
