@@ -56,25 +56,31 @@ def _is_number(s):
 
 RUN_EPILOG = """\
 configuration keys (TOML sections; defaults are the paper's, MODEL.md section 5):
-  [specimen] nx=10 ny=10 ax=1.0 ay=1.0 disorder=0.5 connectivity=1.1 seed=0 positions=""
+  [specimen] nx=10 ny=10 ax=1.0 ay=1.0 disorder=0.5 connectivity=1.1 seed=0 index=-1
+             positions="" min_distance=0.001
   [material] c0=1.0 detach_strain=0.005
   [load]     control="stress"|"strain" targets=[0.0,-0.015,0.0] increments=100
              stress_units="raw"|"normalized"
-  [scheme]   name="relaxed"|"staggered" reattach="immediate"|"after_leaving" max_rounds=10000
+  [scheme]   name="relaxed"|"staggered"|"event" reattach="immediate"|"after_leaving"
+             max_rounds=10000 max_step=0.05 load_tol=1e-9   (event: fractions of a branch)
   [solver]   max_halvings=6 runaway_strain=0.1 continuation_steps=20000
-  [output]   dir="output/run"
+  [output]   dir="output/run" write=[] every=1 topology_changes=false fields=[]
+             checkpoint_every=0 flush_seconds=30.0
 
 PETSc options (prefix ncd_), e.g.:
   -ncd_snes_monitor -ncd_snes_converged_reason -ncd_snes_rtol 1e-12
   -ncd_ksp_type gmres -ncd_pc_type ilu -ncd_pc_factor_mat_solver_type mumps
   -ncd_snes_linesearch_type l2 -ncd_snes_type newtontr
 
-exit status: 0 completed, 3 runaway, 4 mechanism, 5 solver failure, 2 bad input
+exit status: 0 completed, 3 runaway, 4 mechanism, 5 solver failure, 2 bad input,
+             130 interrupted (records up to the last state are kept)
 
 examples:
   ncdtruss run                                   # the default specimen
   ncdtruss run --set specimen.disorder=0.3 --set load.increments=200 -o output/l03
   ncdtruss run my.toml -ncd_snes_monitor -ncd_pc_factor_mat_solver_type mumps
+  ncdtruss run --set scheme.name=event            # step-independent events (docs/accuracy.md)
+  ncdtruss run --checkpoint-every 50 -o out/long  # then: ncdtruss run --restart out/long
 """
 
 
