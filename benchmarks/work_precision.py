@@ -51,11 +51,16 @@ def path_coordinate(rec, targets):
 
 
 def curve(rec, targets, grid):
-    """ε22 at the path coordinates ``grid`` (the last state at each load: after the
-    avalanche), linear in between."""
+    """ε22 at the path coordinates ``grid``: linear between states, and a step at an
+    avalanche (the first state at its load just before it, the last one at it)."""
     s = path_coordinate(rec, targets)
     last = np.r_[s[1:] != s[:-1], True]
-    return np.interp(grid, s[last], rec["eps22"][last])
+    first = np.r_[True, s[1:] != s[:-1]]
+    jump = first & ~last  # loads with more than one state
+    xs = np.concatenate([s[last], s[jump] - 1e-12])
+    ys = np.concatenate([rec["eps22"][last], rec["eps22"][jump]])
+    order = np.argsort(xs, kind="stable")
+    return np.interp(grid, xs[order], ys[order])
 
 
 def timed(cfg, repeats):
@@ -173,34 +178,43 @@ def ratios(rows):
 
 
 def artefact_figure(path):
+    """The paper's unloading artefact (§4.2 item 4, stage A): with one update per
+    increment, an avalanche that starts near the peak is still running when the load
+    turns, so the first unloading increments keep detaching and straining; with smaller
+    increments it finishes before the load has moved, and the event scheme has none."""
     from matplotlib.figure import Figure
     from ncdtruss import run
 
-    fig = Figure(figsize=(10, 4.2), dpi=120, layout="constrained")
+    fig = Figure(figsize=(10, 4.4), dpi=120, layout="constrained")
     a1, a2 = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
     ref = config("event", tol=REF_TOL)
-    ref.load.increments = 800
     runs = [("event (reference)", ref, "k", 2.0)] + [
         (f"staggered, {n} increments", config("staggered", inc=n), f"C{i}", 1.0) for i, n in enumerate((25, 100, 400))]
+    peaks = []
     for label, cfg, color, lw in runs:
-        r = run(cfg)
-        rec = r.records
+        rec = run(cfg).records
+        unl = np.flatnonzero(rec["branch"] == 1)
+        pk = unl[0] - 1
+        peaks.append((-rec["eps22"][pk], -rec["sigma22_norm"][pk]))
         for a in (a1, a2):
             a.plot(-rec["eps22"], -rec["sigma22_norm"], color=color, lw=lw, label=label)
+        k = unl[: max(4, len(unl) // 10)]  # the first tenth of unloading
+        a2.plot(-rec["eps22"][k], -rec["sigma22_norm"][k], "o", color=color, ms=3)
+        det = rec["detachments"][k[-1]] - rec["detachments"][pk]
+        a2.annotate(f"{det} detachments", (-rec["eps22"][k[-1]], -rec["sigma22_norm"][k[-1]]), color=color,
+                    fontsize=7, textcoords="offset points", xytext=(4, -8))
+    e0 = max(p[0] for p in peaks)
+    s0 = max(p[1] for p in peaks)
+    a2.set_xlim(e0 - 0.004, e0 + 0.0008)
+    a2.set_ylim(0.75 * s0, 1.03 * s0)
     a1.set_title("whole cycle")
-    a2.set_title("start of unloading (zoom)")
-    r = run(ref)
-    pk = np.flatnonzero(r.records["branch"] == 0)[-1]
-    e0, s0 = -r.records["eps22"][pk], -r.records["sigma22_norm"][pk]
-    a2.set_xlim(e0 - 0.0015, e0 + 0.0015)
-    a2.set_ylim(s0 * 0.7, s0 * 1.05)
+    a2.set_title("start of unloading (dots: first tenth of it)")
     for a in (a1, a2):
         a.set_xlabel(r"$-\varepsilon_{22}$")
         a.set_ylabel(r"$-\sigma_{22}/V_f E$")
         a.grid(alpha=0.3)
     a1.legend(fontsize=8)
-    fig.suptitle("The staggered scheme's artefact at the start of unloading: avalanches left pending at the "
-                 "peak finish on the unloading branch")
+    fig.suptitle("Staggered scheme: avalanches pending at the peak finish on the unloading branch")
     fig.savefig(path)
 
 
