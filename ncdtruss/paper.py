@@ -61,17 +61,19 @@ def loading_unloading(rec):
 
 def stages(rec):
     """State indices of the stages of Fig. 5: A elastic start, B first detachment (yield),
-    C first attachment after it (stiffness partly restored), D the peak (unloading
+    C the plastic stage where half the loading's detachments have happened (attachments
+    have partly restored the stiffness between avalanches), D the peak (unloading
     starts), E the end of unloading."""
-    det, att = rec["detachments"], rec["attachments"]
+    det = rec["detachments"]
     load_i, unl_i = loading_unloading(rec)
     out = {"A": int(load_i[min(len(load_i) - 1, max(1, len(load_i) // 10))]) if len(load_i) else 0}
     b = np.flatnonzero(det > 0)
-    if len(b):
+    if len(b) and len(load_i):
         out["B"] = int(b[0] - 1)
-        c = np.flatnonzero((att > att[b[0] - 1]) & (np.arange(len(att)) >= b[0]))
-        if len(c):
-            out["C"] = int(c[0] - 1)
+        half = 0.5 * det[load_i[-1]]
+        c = np.flatnonzero((det >= half) & (rec["branch"] == 0))
+        if len(c) and c[0] > b[0]:
+            out["C"] = int(c[0])
     if len(load_i):
         out["D"] = int(load_i[-1])
     if len(unl_i):
@@ -285,16 +287,18 @@ def plot_fig6(path, tables_stress, tables_strain):
         full = h["n"] == s["n"][i]
         a1.plot(-h["eps22_mean"][full], -h["sigma22_norm_mean"][full], color=f"C{k}",
                 label=f"lambda {lam:.1f}: {s['n_completed'][i]} compl., {s['n_runaway'][i]} runaway of {s['n'][i]}")
-        if (~full).any():
-            a1.plot(-h["eps22_mean"], -h["sigma22_norm_mean"], color=f"C{k}", alpha=0.3, lw=0.8)
+        some = h["n"] >= max(3, 0.1 * s["n"][i])  # faint: the survivors, while there are enough of them
+        if (some & ~full).any():
+            a1.plot(-h["eps22_mean"][some], -h["sigma22_norm_mean"][some], color=f"C{k}", alpha=0.3, lw=0.8)
         h2 = tables_strain["histories"].get(lam)
         if h2:
             s2 = tables_strain["summary"]
             i2 = s2["lambda"].index(lam)
             a2.plot(-h2["eps22_mean"], -h2["sigma22_norm_mean"], color=f"C{k}",
                     label=f"lambda {lam:.1f}: {s2['n_completed'][i2]} of {s2['n'][i2]} completed")
-    a1.set_title("stress control (the paper's): mean over all specimens\n(faint: levels some specimens did not reach)")
-    a2.set_title("strain control, same specimens")
+    a1.set_title("stress control (the paper's): mean over all specimens\n(faint: mean over the survivors, "
+                 "while >= 10% survive)")
+    a2.set_title("strain control 0 -> -0.03 -> 0, same specimens\n(back at zero strain the specimen is in tension)")
     for a in (a1, a2):
         a.set_xlabel(r"$-\langle\varepsilon_{22}\rangle$")
         a.set_ylabel(r"$-\langle\sigma_{22}\rangle / V_f E$")
@@ -325,10 +329,18 @@ def plot_fig7(path, mod):
 def plot_fig8(path, f8):
     fig = _figure(10, 4.2)
     a1, a2 = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    sp = f8.get("specimens")
     for k, lam in enumerate(sorted(set(f8["lambda"]))):
         m = np.array(f8["lambda"]) == lam
         x = np.array(f8["det_mean"])[m]
         y = np.array(f8["Wp_mean"])[m]
+        if sp:
+            q = np.array(sp["lambda"]) == lam
+            a1.plot(np.array(sp["detachments"])[q], np.array(sp["plastic_energy"])[q], ".", color=f"C{k}",
+                    alpha=0.25, ms=3)
+            if lam == 0.6:
+                a2.plot(np.array(sp["attachments"])[q], -np.array(sp["residual_eps22"])[q], ".", color=f"C{k}",
+                        alpha=0.25, ms=3)
         a1.plot(x, y, "o-", color=f"C{k}", label=f"lambda {lam:.1f}")
         if lam == 0.6:
             a2.plot(np.array(f8["att_mean"])[m], -np.array(f8["res_eps22_mean"])[m], "o-", color=f"C{k}",
@@ -337,7 +349,7 @@ def plot_fig8(path, f8):
                     label=r"$\langle\varepsilon_{11}^{res}\rangle$")
     a1.set_xlabel(r"$\langle$cumulative detachments$\rangle$")
     a1.set_ylabel(r"$\langle W_p\rangle$ [c0 ax]")
-    a1.set_title("a) plastic energy vs detachments (one point per peak load)")
+    a1.set_title("a) plastic energy vs detachments\n(dots: specimens; lines: means per peak load)")
     a2.set_xlabel(r"$\langle$cumulative attachments$\rangle$")
     a2.set_ylabel("residual strain")
     a2.set_title("b) residual strain vs attachments, lambda = 0.6")
@@ -428,9 +440,19 @@ def run_paper(out, quick=False, jobs=1, petsc_args=(), docs=False, log=print):
                     f8[key].append(v)
                 for key, v in vals.items():
                     f8[key].append(v)
+                for d in done:
+                    for key, src in (("lambda", None), ("peak", None), ("detachments", "detachments"),
+                                     ("attachments", "attachments"), ("plastic_energy", "plastic_energy"),
+                                     ("residual_eps22", "residual_eps22"), ("residual_eps11", "residual_eps11")):
+                        f8s[key].append(lam if key == "lambda" else pk if key == "peak" else d[src])
+    f8s = {k: [] for k in ("lambda", "peak", "detachments", "attachments", "plastic_energy", "residual_eps22",
+                           "residual_eps11")}
     step("Fig. 8 peak-load scan", peaks)
     atomic_write(os.path.join(out, "fig8.csv"), table_csv(f8, [
         "Fig. 8: means over the completed specimens at each peak load (sigma_c, c0/ax), per lambda"]))
+    atomic_write(os.path.join(out, "fig8_specimens.csv"), table_csv(f8s, [
+        "Fig. 8: every completed specimen of the peak-load scan"]))
+    f8["specimens"] = f8s
     plot_fig8(os.path.join(out, "fig8.png"), f8)
 
     cal = step("calibration scan", lambda: calibration(out, base, plan, jobs, petsc_args))

@@ -170,3 +170,12 @@ def test_resume_refuses_a_different_configuration(tmp_path):
     with pytest.raises(InputError, match="different configuration.*material.detach_strain"):
         run_ensemble(small_config(load__increments=5, material__detach_strain=0.01), [0.5], 1, str(tmp_path),
                      progress=False, log=None)
+
+
+def test_event_scheme_in_an_ensemble(tmp_path):
+    cfg = small_config(scheme__name="event", load__increments=10)
+    t = run_ensemble(cfg, [0.5], 2, str(tmp_path), progress=False, log=None)
+    assert t["summary"]["n_completed"] == [2]
+    h = t["histories"][0.5]
+    assert list(h["n"]) == [2] * 21  # the output grid is shared: 10 levels per branch plus the start
+    assert np.allclose(h["load_mean"][10], -0.015)
