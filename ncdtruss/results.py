@@ -69,7 +69,7 @@ def write_results(out, res5, st5, t_stress, t_strain, mod, f8, cal, plan, timing
     w("## Fig. 6: ensemble-mean stress-strain curves\n")
     w("![Fig. 6](fig6.png)\n")
     w("| lambda | specimens | stress control: completed / runaway / mechanism / failed | "
-      "runaway stress, mean (c0/ax) | strain control: completed | strain-control peak, mean (c0/ax) |")
+      "runaway stress, mean (c0/ax) | strain control: completed | strain control: max |sigma22| up to |eps22| = 0.03, mean (c0/ax) |")
     w("|---|---|---|---|---|---|")
     ss, sn = t_stress["summary"], t_strain["summary"]
     sp_rows = t_stress["specimens"]
