@@ -206,26 +206,11 @@ def run_ensemble(base: Config, lambdas, specimens: int, root: str, jobs: int = 1
     bd["output"] = {"dir": root}
     t0 = time.perf_counter()
     interrupted = False
-    if comm is not None:
-        mine = pending[rank::comm.Get_size()]
-        bar = _Bar(len(mine), progress and rank == 0)
-        try:
-            for lam, k in mine:
-                bar.advance(run_specimen(bd, lam, k, root, keep_records))
-        except KeyboardInterrupt:
-            interrupted = True
-        finally:
-            bar.stop()
+    if comm is not None:  # each rank its share, on COMM_SELF; rank 0 aggregates from the files
+        interrupted = _run_here(bd, pending[rank::comm.Get_size()], root, progress and rank == 0, keep_records)
         interrupted = comm.allreduce(interrupted, op=_mpi_lor())
     elif jobs == 1:
-        bar = _Bar(len(pending), progress)
-        try:
-            for lam, k in pending:
-                bar.advance(run_specimen(bd, lam, k, root, keep_records))
-        except KeyboardInterrupt:
-            interrupted = True
-        finally:
-            bar.stop()
+        interrupted = _run_here(bd, pending, root, progress, keep_records)
     else:
         interrupted = _run_pool(bd, pending, root, jobs, petsc_args, progress, keep_records)
     wall = time.perf_counter() - t0
@@ -241,6 +226,19 @@ def run_ensemble(base: Config, lambdas, specimens: int, root: str, jobs: int = 1
     tables["root"] = root
     tables["n_specimens"] = specimens
     return tables
+
+
+def _run_here(bd, tasks, root, progress, keep_records) -> bool:
+    """Run ``tasks`` in this process; True if interrupted."""
+    bar = _Bar(len(tasks), progress)
+    try:
+        for lam, k in tasks:
+            bar.advance(run_specimen(bd, lam, k, root, keep_records))
+    except KeyboardInterrupt:
+        return True
+    finally:
+        bar.stop()
+    return False
 
 
 def _mpi_lor():

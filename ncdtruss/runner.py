@@ -433,7 +433,6 @@ class Runner:
 
     def advance(self, start, target, branch, increment) -> bool:
         """Go from ``start`` to ``target`` (one increment), halving the step on failure."""
-        so = self.cfg.solver
         cur, step, halvings = start, target - start, 0
         while True:
             remaining = target - cur
@@ -446,21 +445,30 @@ class Runner:
                     return True
                 cur = nxt
                 continue
-            if self.outcome is not None:
+            what = self._after_failed_solve(nxt, branch, increment, halvings)
+            if what == "stop":
                 return False
-            if halvings < so.max_halvings:
+            if what == "halve":
                 step *= 0.5
                 halvings += 1
-                self.rungs["halvings"] += 1
                 continue
-            if not self.continuation(nxt):
-                return False
-            self._rung = 2
-            if not self.settle(nxt, branch, increment):
-                return False
             if nxt == target:
                 return True
             cur = nxt
+
+    def _after_failed_solve(self, load, branch, increment, halvings) -> str:
+        """The ladder after Newton failed at ``load``: halve the step while halvings are
+        left ("halve"), else the descent path, then record and settle there ("settled");
+        "stop" when the run has ended."""
+        if self.outcome is not None:
+            return "stop"
+        if halvings < self.cfg.solver.max_halvings:
+            self.rungs["halvings"] += 1
+            return "halve"
+        if not self.continuation(load):
+            return "stop"
+        self._rung = 2
+        return "settled" if self.settle(load, branch, increment) else "stop"
 
     # -- the event scheme (MODEL §5) ------------------------------------------------
     def event_value(self, cand) -> float:
@@ -498,7 +506,6 @@ class Runner:
         the nearer end of the bracket; the event is applied there and relaxed at that load
         (an avalanche), and the path goes on."""
         sc = self.cfg.scheme
-        so = self.cfg.solver
         a, z = self._branch_ends
         span = abs(z - a)
         hmax = sc.max_step * span
@@ -526,19 +533,14 @@ class Runner:
                 continue
             self._rung = 1 if halvings else 0
             if not self.try_solve(nxt):
-                if self.outcome is not None:
+                what = self._after_failed_solve(nxt, branch, increment, halvings)
+                if what == "stop":
                     return False
-                if halvings < so.max_halvings:
+                if what == "halve":
                     step *= 0.5
                     halvings += 1
-                    self.rungs["halvings"] += 1
-                    continue
-                if not self.continuation(nxt):
-                    return False
-                self._rung = 2
-                if not self.settle(nxt, branch, increment):
-                    return False
-                cur, step, halvings = nxt, hmax, 0
+                else:
+                    cur, step, halvings = nxt, hmax, 0
                 continue
             if np.abs(self.x - lo_state[0]).max() > 0.1 * self.radius:  # moved past the skin: re-check
                 cand = self._candidates()
