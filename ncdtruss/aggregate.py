@@ -58,7 +58,7 @@ def linfit(x, y):
     a, b = np.polyfit(x, y, 1)
     ss_res = float(np.sum((y - (a * x + b)) ** 2))
     ss_tot = float(np.sum((y - y.mean()) ** 2))
-    r2 = 1.0 - ss_res / ss_tot if ss_tot > 0 else 1.0
+    r2 = 1.0 - ss_res / ss_tot if ss_tot > 0 else math.nan  # constant y: R² undefined
     return float(a), float(b), r2, n
 
 
@@ -84,10 +84,14 @@ def history_table(specimens):
     """Mean / std / sem of HISTORY_STATS at every load level, over the specimens that
     reached it. ``specimens`` is a list of (summary, records)."""
     per = []
-    for _, rec in specimens:
+    for summ, rec in specimens:
         if rec is None or len(rec.get("state", [])) == 0:
             continue
         idx, keys = level_rows(rec)
+        if summ is not None and summ.get("outcome") != "completed" and len(idx) > 1:
+            # a run that stopped within its last increment (runaway, failure) did not reach
+            # that level's load: leave the level out
+            idx, keys = idx[:-1], keys[:-1]
         per.append((keys, {c: np.asarray(rec[c], float)[idx] for c in HISTORY_STATS}))
     if not per:
         return {}

@@ -31,7 +31,7 @@ CHECKPOINT = "checkpoint.npz"
 FORMAT = 1
 _BOND_FIELDS = ("i", "j", "shift", "d0", "born")
 _SCALARS = ("period", "load", "n_det", "n_att", "e_det", "work", "newton_total", "_its", "avalanche",
-            "_new_avalanche", "_elastic_since_record")
+            "_new_avalanche", "_elastic_since_record", "_rung")
 
 
 def _bonds_arrays(prefix, b: Bonds, out):

@@ -236,6 +236,9 @@ def _cmd_ensemble(args, petsc_args):
     except KeyboardInterrupt as e:
         print(f"ncdtruss: {e}" if str(e) else "ncdtruss: interrupted", file=sys.stderr)
         return 130
+    except RuntimeError as e:  # a worker process died
+        print(f"ncdtruss: {e}", file=sys.stderr)
+        return 5
     if tables is None:  # not rank 0
         return 0
     if not args.quiet:

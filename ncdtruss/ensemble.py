@@ -72,6 +72,8 @@ def run_specimen(base_dict: dict, lam: float, k: int, root: str, keep_records: b
     try:
         cfg = specimen_config(from_dict(base_dict), lam, k)
         res = run(cfg)
+        if res.outcome == "interrupted":  # Ctrl-C inside the run: stop the ensemble, keep nothing of it
+            raise KeyboardInterrupt
         summary = dict(res.summary)
         os.makedirs(out, exist_ok=True)
         if keep_records:
@@ -192,16 +194,22 @@ def run_ensemble(base: Config, lambdas, specimens: int, root: str, jobs: int = 1
         specimen_config(base, lam, 0)
     comm = _mpi_comm()
     rank = comm.Get_rank() if comm is not None else 0
-    if rank == 0:
-        _check_base(root, base)
     tasks = [(lam, k) for lam in lambdas for k in range(specimens)]
-    pending = None
+    pending, error = None, None
     if rank == 0:
-        pending = [t for t in tasks if read_specimen(root, *t) is None]
-        if log and len(pending) < len(tasks):
+        try:
+            _check_base(root, base)
+            pending = [t for t in tasks if read_specimen(root, *t) is None]
+        except (InputError, OSError, ValueError) as e:  # every rank must hear of it, or they wait forever
+            error = e if isinstance(e, InputError) else InputError(f"{root}: {e}")
+        if error is None and log and len(pending) < len(tasks):
             log(f"resuming: {len(tasks) - len(pending)} of {len(tasks)} specimens already finished in {root}")
     if comm is not None:
-        pending = comm.bcast(pending, root=0)
+        pending, msg = comm.bcast((pending, str(error) if error else None), root=0)
+        if msg is not None:
+            raise InputError(msg)
+    elif error is not None:
+        raise error
     bd = _base_dict(base)
     bd["output"] = {"dir": root}
     t0 = time.perf_counter()
@@ -250,6 +258,7 @@ def _mpi_lor():
 def _run_pool(bd, pending, root, jobs, petsc_args, progress, keep_records=True) -> bool:
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
 
     ctx = mp.get_context("spawn")
     bar = _Bar(len(pending), progress)
@@ -257,15 +266,24 @@ def _run_pool(bd, pending, root, jobs, petsc_args, progress, keep_records=True) 
                              initargs=(tuple(petsc_args),))
     try:
         futs = {ex.submit(run_specimen, bd, lam, k, root, keep_records): (lam, k) for lam, k in pending}
+        lost = 0
         for f in as_completed(futs):
             try:
                 s = f.result()
             except KeyboardInterrupt:
                 raise
-            except Exception as e:  # a worker died: record it, go on
+            except BrokenProcessPool:  # a worker died (memory, signal): those specimens stay to do
+                lost += 1
+                continue
+            except Exception as e:  # noqa: BLE001 - an error outside the run: record it, go on
                 lam, k = futs[f]
                 s = _record_failure(root, lam, k, bd, f"worker process failed: {type(e).__name__}: {e}")
             bar.advance(s)
+        if lost:
+            bar.stop()
+            ex.shutdown()
+            raise RuntimeError(f"a worker process died; {lost} specimens were not run (the finished ones are kept "
+                               "in the ensemble directory): run the same command again to resume")
     except KeyboardInterrupt:
         ex.shutdown(wait=False, cancel_futures=True)
         bar.stop()

@@ -91,7 +91,7 @@ def unloading_metrics(rec, e22):
     k = np.r_[load_i[-1], k]
     slope = np.polyfit(rec["eps22"][k], rec["sigma22"][k], 1)[0]
     q = unl_i[int(0.75 * len(unl_i)):]
-    det_end = int(rec["detachments"][unl_i[-1]] - rec["detachments"][q[0] - 1])
+    det_end = float(rec["detachments"][unl_i[-1]] - rec["detachments"][q[0] - 1])  # a mean can be fractional
     pk = load_i[-1]
     secant = rec["sigma22"][pk] / rec["eps22"][pk] if rec["eps22"][pk] != 0 else math.nan
     det_load = int(rec["detachments"][pk])
@@ -110,7 +110,8 @@ def _ens(base, lambdas, n, root, jobs, petsc_args, keep_records=True):
 
 
 def fig5(out, base):
-    """One λ = 0.5 specimen (specimen 0 of the ensemble seed)."""
+    """One λ = 0.5 specimen: the lone specimen of the default seed (``ncdtruss run`` at
+    the defaults draws the same one)."""
     from .io import table_csv, atomic_write
     from .runner import run
     from .series import SeriesWriter
@@ -284,7 +285,7 @@ def plot_fig6(path, tables_stress, tables_strain):
         h = tables_stress["histories"][lam]
         s = tables_stress["summary"]
         i = s["lambda"].index(lam)
-        full = h["n"] == s["n"][i]
+        full = h["n"] == h["n"].max()  # levels every specimen with records reached
         a1.plot(-h["eps22_mean"][full], -h["sigma22_norm_mean"][full], color=f"C{k}",
                 label=f"lambda {lam:.1f}: {s['n_completed'][i]} compl., {s['n_runaway'][i]} runaway of {s['n'][i]}")
         some = h["n"] >= max(3, 0.1 * s["n"][i])  # faint: the survivors, while there are enough of them

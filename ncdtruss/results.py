@@ -184,7 +184,7 @@ def write_results(out, res5, st5, t_stress, t_strain, mod, f8, cal, plan, timing
                 f"{mt['unloading_modulus_ratio']:.2f}" for lam, mt in el) + f" | {_verdict(ok_a)} |")
     # (b)
     r2s = [fits[("Wp_s", lam)][2] for lam in sorted(set(f8["lambda"])) if math.isfinite(fits[("Wp_s", lam)][2])]
-    ok_b = (min(r2s) >= 0.9) if r2s else None
+    ok_b = (min(r2s) >= 0.9) if r2s else None  # NaN fits (no detachments) are left out; none left: undecided
     w("| (b) plastic energy is linear in the number of detachments | least squares over the completed specimens "
       "of the peak-load scan, R^2 >= 0.9 for every lambda (Fig. 8a) | R^2 = " +
       ", ".join(_f(v, "{:.3f}") for v in r2s) + ", slopes " +
@@ -200,11 +200,15 @@ def write_results(out, res5, st5, t_stress, t_strain, mod, f8, cal, plan, timing
     pp = []
     for i, lam in enumerate(ss["lambda"]):
         if ss["n_completed"][i]:
-            pp.append((lam, ss["plastic_poisson_mean"][i], ss["plastic_poisson_std"][i], ss["n_completed"][i]))
-    ok_d = all(0.8 <= v <= 1.25 for _, v, _, _ in pp) if pp else None
-    w("| (d) volume is preserved under plastic deformation (plastic Poisson ratio ~ 1) | mean of -eps11/eps22 of "
-      "the residual strain in [0.8, 1.25] for every lambda (completed) | " +
-      "; ".join(f"lambda {lam:.1f}: {_f(v)} +- {_f(sd)} (n = {n})" for lam, v, sd, n in pp) + f" | {_verdict(ok_d)} |")
+            pp.append((lam, ss["plastic_poisson_of_means"][i], ss["plastic_poisson_mean"][i],
+                       ss["plastic_poisson_std"][i], ss["n_completed"][i]))
+    fin = [v for _, v, _, _, _ in pp if math.isfinite(v)]
+    ok_d = all(0.8 <= v <= 1.25 for v in fin) if fin else None
+    w("| (d) volume is preserved under plastic deformation (plastic Poisson ratio ~ 1) | -<eps11_res>/<eps22_res> "
+      "(ratio of the means over the completed specimens) in [0.8, 1.25] for every lambda; the mean and spread of "
+      "the specimens' own ratios alongside | " +
+      "; ".join(f"lambda {lam:.1f}: {_f(v)} (specimens {_f(m)} +- {_f(sd)}, n = {n})" for lam, v, m, sd, n in pp) +
+      f" | {_verdict(ok_d)} |")
     # nu at start
     k5 = mod["lambda"].index(0.5) if 0.5 in mod["lambda"] else None
     nu5 = mod["nu_mean"][k5] if k5 is not None else math.nan
@@ -213,11 +217,16 @@ def write_results(out, res5, st5, t_stress, t_strain, mod, f8, cal, plan, timing
     # 4.2-1
     e = np.array(mod["E22_mean"])
     mono_e = bool(np.all(np.diff(e) < 0))
-    onset = [(lam, ss["first_detachment_sigma22_mean"][i]) for i, lam in enumerate(ss["lambda"])]
+    # onset over every specimen that detached (completed or not: no survivor bias)
+    sp_l = np.array(t_stress["specimens"]["lambda"], float)
+    sp_on = np.array(t_stress["specimens"]["first_detachment_sigma22"], float)
+    onset = [(lam, float(np.nanmean(sp_on[sp_l == lam])) if np.isfinite(sp_on[sp_l == lam]).any() else math.nan)
+             for lam in ss["lambda"]]
     pk = _peak_row(f8, -0.01 if -0.01 in plan.peaks else plan.peaks[0])
     res_l = [(lam, v) for lam, v in pk["res"]]
-    ok_1 = mono_e and _monotone([abs(v) for _, v in onset], decreasing=True) and \
-        _monotone([abs(v) for _, v in res_l], decreasing=False)
+    parts = [mono_e, _monotone([abs(v) for _, v in onset], decreasing=True),
+             _monotone([abs(v) for _, v in res_l], decreasing=False)]
+    ok_1 = None if None in parts else all(parts)
     w("| 4.2-1: stiffness falls, residual strain grows and plasticity starts earlier as lambda grows | <E22> "
       "decreasing in lambda (Fig. 7); |first-detachment stress| decreasing; |<eps22_res>| increasing at one peak "
       f"load ({pk['peak']:g}) | E22 decreasing: {mono_e}; onset |sigma|: " +
@@ -226,11 +235,12 @@ def write_results(out, res5, st5, t_stress, t_strain, mod, f8, cal, plan, timing
     # 4.2-2
     a, b, r2m, _ = linfit(mod["lambda"], mod["M_mean"])
     ok_2 = r2m >= 0.95 and mono_e
+    ok_2 = None if not math.isfinite(r2m) else ok_2
     w(f"| 4.2-2: <M> roughly linear in lambda; fewer bonds, lower <E22> | linear fit of <M>(lambda) R^2 >= 0.95 | "
       f"<M> = {_f(a)} lambda + {_f(b)}, R^2 = {_f(r2m, '{:.3f}')} | {_verdict(ok_2)} |")
     # 4.2-3
     wp = [(lam, v) for lam, v in pk["Wp"]]
-    ok_3 = _monotone([v for _, v in wp], decreasing=False)
+    ok_3 = _monotone([v for _, v in wp], decreasing=False)  # None when fewer than two values
     w(f"| 4.2-3 / abstract: plastic energy rises with lambda | <W_p> increasing in lambda at peak load {pk['peak']:g} "
       f"(completed specimens) | " + ", ".join(f"lambda {lam:.1f}: {_f(v)}" for lam, v in wp) + f" | {_verdict(ok_3)} |")
     # 4.2-4
@@ -246,7 +256,8 @@ def write_results(out, res5, st5, t_stress, t_strain, mod, f8, cal, plan, timing
     # 4.2-5
     dh = ss["detached_horizontal_fraction_mean"]
     hb = ss["horizontal_bond_fraction_mean"]
-    ok_5 = all(d > h + 0.1 for d, h in zip(dh, hb) if math.isfinite(d) and math.isfinite(h)) if dh else None
+    pairs5 = [(d, h) for d, h in zip(dh, hb) if math.isfinite(d) and math.isfinite(h)]
+    ok_5 = all(d > h + 0.1 for d, h in pairs5) if pairs5 else None
     w("| 4.2-5: the AD mechanism depends on the loading direction | share of horizontal bonds among detached "
       "bonds exceeds their share among all bonds by > 0.1 | " +
       "; ".join(f"lambda {lam:.1f}: {_f(d, '{:.2f}')} vs {_f(h, '{:.2f}')}" for lam, d, h in zip(ss['lambda'], dh, hb)) +
@@ -290,9 +301,9 @@ def _specimen_seconds(out):
 
 
 def _monotone(v, decreasing):
-    v = [x for x in v if x is not None and math.isfinite(x)]
-    if len(v) < 2:
-        return False
+    """True/False when every value is known and there are at least two; None otherwise."""
+    if len(v) < 2 or any(x is None or not math.isfinite(x) for x in v):
+        return None
     d = np.diff(v)
     return bool(np.all(d < 0)) if decreasing else bool(np.all(d > 0))
 

@@ -346,6 +346,7 @@ class Runner:
     def continuation(self, load) -> bool:
         """Damped descent at fixed load with the rules applied along the path."""
         self.rungs["continuations"] += 1
+        self._elastic_since_record = False  # a jump with events: W by the trapezoid
         so = self.cfg.solver
         self._apply_load(load)
         sigma = self._sigma(load)
@@ -542,7 +543,8 @@ class Runner:
                 else:
                     cur, step, halvings = nxt, hmax, 0
                 continue
-            if np.abs(self.x - lo_state[0]).max() > 0.1 * self.radius:  # moved past the skin: re-check
+            moved = 2.0 * float(np.hypot(*(self.x - lo_state[0]).T).max()) + abs(self.period - lo_state[1])
+            if moved > 0.2 * self.radius:  # two particles may have closed the skin: rebuild the list
                 cand = self._candidates()
             g_hi = self.event_value(cand)
             if g_hi <= 0.0:  # no event in this step
@@ -568,11 +570,13 @@ class Runner:
         for _ in range(200):
             if abs(hi[2] - lo[2]) <= tol:
                 break
-            # Illinois: secant on the two ends, halving the weight of an end kept twice
-            t = g_lo / (g_lo - g_hi) if g_hi != g_lo else 0.5
-            t = min(max(t, 0.02), 0.98)
+            if hi[0] is None:  # the right end has no equilibrium: bisect from the left end
+                t = 0.5
+            else:  # Illinois: secant on the two ends, halving the weight of an end kept twice
+                t = g_lo / (g_lo - g_hi) if g_hi != g_lo else 0.5
+                t = min(max(t, 0.02), 0.98)
             lam = lo[2] + t * (hi[2] - lo[2])
-            near = lo if t < 0.5 else hi
+            near = lo if (t < 0.5 or hi[0] is None) else hi
             self.x, self.period = near[0].copy(), near[1]
             if not self.try_solve(lam):
                 if self.outcome is not None:
@@ -590,13 +594,13 @@ class Runner:
                 side = 1
             else:
                 lo, g_lo = state, g
-                if side == -1:
+                if side == -1 and hi[0] is not None:
                     g_hi *= 0.5
                 side = -1
         if hi[0] is None:  # the right end has no state: solve there from the left end
             self.x, self.period = lo[0].copy(), lo[1]
             if not self.try_solve(hi[2]):
-                if self.outcome is None and not self.continuation(hi[2]):
+                if self.outcome is not None or not self.continuation(hi[2]):
                     return None
             return hi[2]
         self.x, self.period = hi[0].copy(), hi[1]
