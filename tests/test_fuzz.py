@@ -13,6 +13,7 @@ Profiles (environment variable ``NCD_FUZZ_PROFILE``):
 import json
 import math
 import os
+import re
 import time
 
 import numpy as np
@@ -82,6 +83,8 @@ def test_every_specimen_ends_with_records_and_an_outcome(c):
                                  "particles": s["particles"]}) + "\n")
     assert s["outcome"] in ENDINGS
     assert (s["outcome"] == "completed") == (s["reason"] == "")
+    # a Python exception caught by the runner is a bug, not an outcome of the model
+    assert not re.match(r"^\w+(Error|Exception) at load", s["reason"]), s["reason"]
     rec = res.records
     n = len(rec["state"])
     if s["outcome"] != "mechanism":
