@@ -20,7 +20,7 @@ help:
 	@echo "make demo      run the default specimen (output/demo/)"
 	@echo "make test      run the test suite (< 10 min)"
 	@echo "make test-slow run the long convergence studies too"
-	@echo "make stress    fuzz thousands of random specimens (about 20 min) and print the summary"
+	@echo "make stress    fuzz 2 x NCD_FUZZ_EXAMPLES (1000) random specimens, 1-3 hours here, and print the summary"
 	@echo "make paper     regenerate the paper's Figs 5-8 and docs/results.md (200 specimens per lambda)"
 	@echo "make bench     run benchmarks/newton_cost.py"
 	@echo "make bench-accuracy  run time against error for every scheme (benchmarks/work_precision.py)"
