@@ -104,36 +104,33 @@ def write_results(out, res5, st5, t_stress, t_strain, mod, f8, cal, plan, timing
     w("Each point is one peak load sigma_c in " + ", ".join(f"{-p:g}" for p in plan.peaks) +
       " (c0/ax), mean over the completed specimens of that ensemble.\n")
     fits = {}
+    lams = sorted(set(f8["lambda"]))
+
+    def fit_rows(table, tag, what):
+        """W_p against detachments for every lambda, residual strains against attachments
+        at lambda = 0.6, over the columns of ``table``; one markdown row per fit."""
+        lam_t = np.array(table.get("lambda", []))
+        for lam, x, ycol, key, label in (
+                [(lv, "det", "Wp", ("Wp" + tag, lv), "W_p = slope x detachments + intercept") for lv in lams] +
+                [(0.6, "att", c, (c + tag, 0.6), f"residual {c} = slope x attachments + intercept") for c in ("eps22", "eps11")]):
+            m = lam_t == lam
+            xs = np.array(table[what["x"][x]])[m]
+            ys = np.array(table[what["y"][ycol]])[m]
+            a, b, r2, n = linfit(xs, ys)
+            fits[key] = (a, b, r2, n)
+            w(f"| {lam:.1f} | {label} | {_f(a)} | {_f(b)} | {_f(r2, '{:.4f}')} | {n} |")
+
     w("| lambda | fit | slope | intercept | R^2 | points |")
     w("|---|---|---|---|---|---|")
-    lam8 = np.array(f8["lambda"])
-    for lam in sorted(set(f8["lambda"])):
-        m = lam8 == lam
-        a, b, r2, n = linfit(np.array(f8["det_mean"])[m], np.array(f8["Wp_mean"])[m])
-        fits[("Wp", lam)] = (a, b, r2, n)
-        w(f"| {lam:.1f} | W_p = slope x detachments + intercept | {_f(a)} | {_f(b)} | {_f(r2, '{:.4f}')} | {n} |")
-    m = lam8 == 0.6
-    for comp in ("res_eps22_mean", "res_eps11_mean"):
-        a, b, r2, n = linfit(np.array(f8["att_mean"])[m], np.array(f8[comp])[m])
-        fits[(comp, 0.6)] = (a, b, r2, n)
-        w(f"| 0.6 | {comp.replace('_mean', '')} = slope x attachments + intercept | {_f(a)} | {_f(b)} | "
-          f"{_f(r2, '{:.4f}')} | {n} |")
+    fit_rows(f8, "", {"x": {"det": "det_mean", "att": "att_mean"},
+                      "y": {"Wp": "Wp_mean", "eps22": "res_eps22_mean", "eps11": "res_eps11_mean"}})
     w("\nThe same fits over the individual completed specimens of all peak loads (`fig8_specimens.csv`); "
       "the verdicts below use these, since the mean points of the low peaks sit at zero detachments:\n")
     w("| lambda | fit | slope | intercept | R^2 | specimens |")
     w("|---|---|---|---|---|---|")
-    sp = f8.get("specimens", {})
-    lam_s = np.array(sp.get("lambda", []))
-    for lam in sorted(set(f8["lambda"])):
-        q = lam_s == lam
-        a, b, r2, n = linfit(np.array(sp["detachments"])[q], np.array(sp["plastic_energy"])[q])
-        fits[("Wp_s", lam)] = (a, b, r2, n)
-        w(f"| {lam:.1f} | W_p = slope x detachments + intercept | {_f(a)} | {_f(b)} | {_f(r2, '{:.4f}')} | {n} |")
-    q = lam_s == 0.6
-    for comp in ("residual_eps22", "residual_eps11"):
-        a, b, r2, n = linfit(np.array(sp["attachments"])[q], np.array(sp[comp])[q])
-        fits[(comp + "_s", 0.6)] = (a, b, r2, n)
-        w(f"| 0.6 | {comp} = slope x attachments + intercept | {_f(a)} | {_f(b)} | {_f(r2, '{:.4f}')} | {n} |")
+    fit_rows(f8.get("specimens", {}), "_s", {"x": {"det": "detachments", "att": "attachments"},
+                                             "y": {"Wp": "plastic_energy", "eps22": "residual_eps22",
+                                                   "eps11": "residual_eps11"}})
     w("")
 
     # ---- calibration --------------------------------------------------------------------
@@ -191,11 +188,11 @@ def write_results(out, res5, st5, t_stress, t_strain, mod, f8, cal, plan, timing
       ", ".join(_f(fits[("Wp_s", lam)][0]) for lam in sorted(set(f8["lambda"]))) + f" c0 ax per detachment | "
       f"{_verdict(ok_b)} |")
     # (c)
-    r2c = fits[("residual_eps22_s", 0.6)][2]
+    r2c = fits[("eps22_s", 0.6)][2]
     ok_c = (r2c >= 0.9) if math.isfinite(r2c) else None
     w(f"| (c) residual strain is linear in the number of attachments | the same over the lambda = 0.6 specimens, "
-      f"R^2 >= 0.9 (Fig. 8b) | R^2 = {_f(r2c, '{:.3f}')}, slope {_f(fits[('residual_eps22_s', 0.6)][0])} per "
-      f"attachment (eps11: R^2 = {_f(fits[('residual_eps11_s', 0.6)][2], '{:.3f}')}) | {_verdict(ok_c)} |")
+      f"R^2 >= 0.9 (Fig. 8b) | R^2 = {_f(r2c, '{:.3f}')}, slope {_f(fits[('eps22_s', 0.6)][0])} per "
+      f"attachment (eps11: R^2 = {_f(fits[('eps11_s', 0.6)][2], '{:.3f}')}) | {_verdict(ok_c)} |")
     # (d)
     pp = []
     for i, lam in enumerate(ss["lambda"]):
