@@ -39,12 +39,14 @@ class Update:
 
 
 def update(x, period, bonds: Bonds, active_bonds, radius, detach_strain, c0=1.0,
-           state_index=0, blocked=None, reattach="immediate") -> Update:
+           state_index=0, blocked=None, reattach="immediate", candidates=None) -> Update:
     """Apply the detachment and attachment rules at positions ``x`` (n, 2), period L.
 
     active_bonds : (b,) bool, bonds in the solve; inactive ones (rattlers) are not
                    tested for detachment and their rest length follows their length.
     blocked      : sorted int64 keys of pairs not allowed to attach (reattach rule).
+    candidates   : a :class:`~ncdtruss.bonds.VerletList` of the radius (same answer as
+                   a fresh search, without one per update); None: search.
     """
     n = len(x)
     blocked = np.zeros(0, np.int64) if blocked is None else blocked
@@ -55,7 +57,10 @@ def update(x, period, bonds: Bonds, active_bonds, radius, detach_strain, c0=1.0,
     e_det = float(energy(d[detach], bonds.d0[detach], c0).sum())
 
     old_keys = bonds.keys(n)
-    ci, cj, cs, cd = pairs_within(x, period, radius)
+    if candidates is not None:
+        ci, cj, cs, cd = candidates.pairs_within(x, period)
+    else:
+        ci, cj, cs, cd = pairs_within(x, period, radius)
     cand_keys = pair_keys(ci, cj, cs, n)
     new = ~np.isin(cand_keys, old_keys)
     if reattach == "after_leaving" and len(blocked):

@@ -120,6 +120,51 @@ def pairs_within(x: np.ndarray, period: float, radius: float):
     return i[keep][order], j[keep][order], shift[keep][order], d[keep][order]
 
 
+class VerletList:
+    """Pairs within ``radius`` without a tree search per call: a candidate list of the
+    pairs within radius + skin at the positions of the last build, rebuilt only when
+    the particles have moved enough that a pair outside the list could have come within
+    ``radius`` (twice the largest displacement plus the change of the period exceeds the
+    skin, i.e. a particle moved more than half the skin).
+
+    :meth:`pairs_within` returns exactly what :func:`pairs_within` returns (same pairs,
+    same order), at O(list) cost between rebuilds.
+    """
+
+    def __init__(self, radius: float, skin: float = 0.2):
+        self.radius = float(radius)
+        self.skin_fraction = float(skin)
+        self.x_ref = None
+        self.builds = 0
+        self.calls = 0
+
+    def _build(self, x, period):
+        # the skin must keep each listed pair's image unique (R + skin < L/2)
+        self.skin = min(self.skin_fraction * self.radius, 0.5 * (period / 2 - self.radius))
+        i, j, s, _ = pairs_within(x, period, self.radius + self.skin)
+        self.i, self.j, self.s = i, j, s
+        self.x_ref = np.array(x, dtype=float)
+        self.period_ref = float(period)
+        self.builds += 1
+
+    def stale(self, x, period) -> bool:
+        if self.x_ref is None or self.x_ref.shape != np.shape(x):
+            return True
+        dx = x - self.x_ref
+        moved = float(np.sqrt((dx * dx).sum(axis=1).max())) if len(dx) else 0.0
+        return 2.0 * moved + abs(period - self.period_ref) >= self.skin
+
+    def pairs_within(self, x, period):
+        """(i, j, shift, d) of every pair within the radius, as :func:`pairs_within`."""
+        self.calls += 1
+        if self.stale(x, period):
+            self._build(x, period)
+        r = bond_vectors(x, period, self.i, self.j, self.s)
+        d = np.hypot(r[:, 0], r[:, 1])
+        keep = d <= self.radius
+        return self.i[keep], self.j[keep], self.s[keep], d[keep]
+
+
 def initial_bonds(x: np.ndarray, period: float, radius: float) -> Bonds:
     """Every pair with d ≤ R, stress free (d0 = d) (eq 10, 13)."""
     check_radius(radius, period)

@@ -81,7 +81,7 @@ def save(runner: Runner, path: str) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
-def restore(run_dir: str, progress=None, observers=(), hooks=()) -> Runner:
+def restore(run_dir: str, progress=None, observers=(), hooks=(), comm=None) -> Runner:
     """A Runner positioned at the checkpoint of ``run_dir`` (with its config.toml)."""
     from .config import load
 
@@ -100,7 +100,7 @@ def restore(run_dir: str, progress=None, observers=(), hooks=()) -> Runner:
     if len(sp.positions) != sp.nx * sp.ny:
         raise InputError(f"{cpath}: {len(sp.positions)} particles do not fit the config's "
                          f"{sp.nx} x {sp.ny} cells")
-    r = Runner(cfg, sp, progress, observers, hooks)
+    r = Runner(cfg, sp, progress, observers, hooks, comm=comm)
     r.x = z["x"].copy()
     r.blocked = z["blocked"]
     r.position = tuple(int(v) for v in z["position"])

@@ -188,15 +188,24 @@ def _cmd_run(args, petsc_args):
     from .runner import Runner
     from .series import observers_for
 
+    # under mpiexec the specimen is distributed over the processes (ncdtruss.distributed);
+    # rank 0 alone writes files and prints
+    PETSc = init_petsc(None)
+    world = PETSc.COMM_WORLD
+    comm = world if world.getSize() > 1 else None
+    root = world.getRank() == 0
     writer = RunWriter(outdir, cfg, cfg.output.checkpoint_every, cfg.output.flush_seconds)
+    hooks = [writer] if root else []
+    observers = observers_for(cfg, outdir) if root else []
     if args.restart:
-        runner = restore(args.restart, observers=observers_for(cfg, outdir), hooks=[writer])
+        runner = restore(args.restart, observers=observers, hooks=hooks, comm=comm)
     else:
-        runner = Runner(cfg, observers=observers_for(cfg, outdir), hooks=[writer])
-    writer.start(runner)
+        runner = Runner(cfg, observers=observers, hooks=hooks, comm=comm)
+    if root:
+        writer.start(runner)
     progress = None
     bar = None
-    if not args.quiet and not args.no_progress and sys.stderr.isatty():
+    if root and not args.quiet and not args.no_progress and sys.stderr.isatty():
         from rich.progress import Progress
 
         bar = Progress(transient=True)
@@ -212,12 +221,13 @@ def _cmd_run(args, petsc_args):
     finally:
         if bar is not None:
             bar.stop()
-    write_run(result, outdir, cfg)
-    cp = os.path.join(outdir, "checkpoint.npz")
-    if result.outcome != "interrupted" and os.path.exists(cp):
-        os.unlink(cp)  # the run is over: its records are complete
-    if not args.quiet:
-        print(format_summary(result.summary, outdir, time.perf_counter() - t0))
+    if root:
+        write_run(result, outdir, cfg)
+        cp = os.path.join(outdir, "checkpoint.npz")
+        if result.outcome != "interrupted" and os.path.exists(cp):
+            os.unlink(cp)  # the run is over: its records are complete
+        if not args.quiet:
+            print(format_summary(result.summary, outdir, time.perf_counter() - t0))
     return EXIT.get(result.outcome, 5)
 
 

@@ -28,6 +28,7 @@ SCHEMES = ("staggered", "relaxed", "event")
 CONTROLS = ("stress", "strain")
 REATTACH = ("immediate", "after_leaving")
 STRESS_UNITS = ("raw", "normalized")
+LINEAR = ("auto", "lu", "mumps", "gamg")
 SERIES_FORMATS = ("xdmf", "vtu")
 # fields of the time series: point fields, then cell (bond) fields
 SERIES_FIELDS = ("displacement", "particle_id", "boundary", "net_force",
@@ -84,6 +85,11 @@ class SolverConfig:
     max_halvings: int = 6        # load-step halvings before the continuation
     runaway_strain: float = 0.1  # |ε22| above this along a flow ends the run as runaway
     continuation_steps: int = 20000  # bound on damped descent steps at one load
+    linear: str = "auto"         # linear solver: "lu" (PETSc's, serial), "mumps", "gamg" (GMRES +
+                                 # smoothed-aggregation AMG, rigid-body near-null space, MUMPS
+                                 # fallback), "auto": LU up to direct_max_dofs unknowns, GAMG above
+                                 # (MUMPS instead of LU on several MPI ranks)
+    direct_max_dofs: int = 100000  # "auto": largest system solved directly
 
 
 @dataclass
@@ -152,6 +158,8 @@ class Config:
                o.flush_seconds, "a number of seconds >= 0")
         _check(all(f in SERIES_FIELDS for f in o.fields), "output.fields", o.fields,
                f"a list of fields from {SERIES_FIELDS}")
+        _check(so.linear in LINEAR, "solver.linear", so.linear, f"one of {LINEAR}")
+        _check(so.direct_max_dofs >= 0, "solver.direct_max_dofs", so.direct_max_dofs, "an integer >= 0")
         _check(so.continuation_steps >= 0, "solver.continuation_steps", so.continuation_steps, "an integer >= 0")
         return self
 

@@ -28,10 +28,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .attach_detach import update as ad_update
-from .bonds import Bonds, initial_bonds, interaction_radius, pair_keys, pairs_within
+from .bonds import Bonds, VerletList, initial_bonds, interaction_radius, pair_keys, pairs_within
 from .config import Config
 from .element import geometry
-from .solver import RESIDUAL_FLOOR, Equilibrium, initial_moduli
+from .solver import RESIDUAL_FLOOR, Equilibrium, initial_moduli, make_equilibrium
 from .specimen import Specimen, generate, read_positions
 
 OUTCOMES = ("completed", "runaway", "mechanism", "solver_failure", "interrupted")
@@ -124,8 +124,14 @@ class Runner:
     """State of one specimen through its history. Use :func:`run`."""
 
     def __init__(self, cfg: Config, specimen: Specimen | None = None, progress=None, observers=(),
-                 hooks=()):
+                 hooks=(), comm=None):
         self.cfg = cfg
+        # a PETSc communicator with several processes: the equilibrium is distributed
+        # over them (ncdtruss.distributed); everything else is replicated
+        self.comm = comm
+        self._solver_kw = dict(linear=cfg.solver.linear, direct_max_dofs=cfg.solver.direct_max_dofs,
+                               comm=comm)
+        self.linear_fallbacks = 0
         # callables ``hook(runner, done, total)`` after every completed increment (where a
         # run may be checkpointed: see :mod:`ncdtruss.checkpoint`)
         self.hooks = list(hooks)
@@ -143,6 +149,7 @@ class Runner:
         self.radius = interaction_radius(cfg.specimen.connectivity, sp.ax, sp.ay)
         self.bonds = initial_bonds(sp.positions, sp.period0, self.radius)
         self.initial_bonds = self.bonds
+        self.verlet = VerletList(self.radius)   # the attach test's candidate pairs
         self.x = sp.positions.copy()
         self.period = sp.period0
         self.h0 = self._height(self.x)
@@ -184,11 +191,13 @@ class Runner:
             # the DOF map depends on the positions it was built at (rigidity of each
             # particle); a checkpoint keeps them so that a restart rebuilds the same map
             self._eq_built = (self.x.copy(), self.period)
-            self.eq = Equilibrium(self.specimen, self.bonds, self.x, self.period, self.control, self.c0)
+            self.eq = make_equilibrium(self.specimen, self.bonds, self.x, self.period, self.control, self.c0,
+                                       **self._solver_kw)
         return self.eq
 
     def _drop_eq(self):
         if self.eq is not None:
+            self.linear_fallbacks += int(self.eq.fell_back)
             self.eq.destroy()
             self.eq = None
 
@@ -264,7 +273,7 @@ class Runner:
         state = len(self.rows) - 1
         up = ad_update(self.x, self.period, self.bonds, eq.dm.active_bonds, self.radius,
                        self.cfg.material.detach_strain, self.c0, max(state, 0), self.blocked,
-                       self.cfg.scheme.reattach)
+                       self.cfg.scheme.reattach, candidates=self.verlet)
         self.blocked = up.blocked
         self._last_detached = len(up.detached) > 0
         if up.changed:
@@ -614,7 +623,7 @@ class Runner:
         cfg = self.cfg
         sp = self.specimen
         if not hasattr(self, "moduli"):
-            self.moduli = initial_moduli(sp, self.initial_bonds, self.c0)
+            self.moduli = initial_moduli(sp, self.initial_bonds, self.c0, **self._solver_kw)
         e22, nu = self.moduli
         targets = cfg.load.resolved_targets()
         nb = len(targets) - 1
@@ -725,6 +734,9 @@ class Runner:
             "states": len(self.rows),
             "newton_iterations": self.newton_total,
             "rungs": dict(self.rungs),
+            # topologies whose iterative linear solve failed and went on with MUMPS
+            "linear_fallbacks": self.linear_fallbacks + int(self.eq is not None and self.eq.fell_back),
+            "processes": 1 if self.comm is None else self.comm.getSize(),
             "wall_time_s": wall,
         }
         if last is not None:

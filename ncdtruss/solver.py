@@ -40,6 +40,13 @@ SNES_MAX_IT = 50
 # rounding floor next to a nearly floppy mode): three orders above SNES_ATOL, far below
 # any bond force that matters (c0 S >= 1e-4 c0 in practice).
 RESIDUAL_FLOOR = 1e-9
+# solver.linear = "auto": direct below this many unknowns, GAMG above (benchmarks/scaling.py)
+DIRECT_MAX_DOFS = 100000
+# GAMG's Krylov solve: tight enough that Newton keeps its quadratic rate to SNES_ATOL
+KSP_RTOL = 1e-9
+KSP_MAX_IT = 1000
+# KSP reasons that are a failed linear solve (and SNES's DIVERGED_LINEAR_SOLVE)
+SNES_DIVERGED_LINEAR_SOLVE = -3
 
 
 class Equilibrium:
@@ -52,8 +59,12 @@ class Equilibrium:
     control  : "stress" or "strain"
     """
 
-    def __init__(self, specimen, bonds, x, period, control="stress", c0=1.0, prefix=PREFIX):
+    def __init__(self, specimen, bonds, x, period, control="stress", c0=1.0, prefix=PREFIX,
+                 linear="auto", direct_max_dofs=DIRECT_MAX_DOFS):
         self.specimen = specimen
+        self.linear = linear
+        self.direct_max_dofs = int(direct_max_dofs)
+        self.fell_back = False
         self.control = control
         self.c0 = float(c0)
         self.prefix = prefix
@@ -74,11 +85,8 @@ class Equilibrium:
         if control == "stress" and ldof >= 0:
             self._load_rows = self.top_ydof[self.top_ydof >= 0]
             extra = np.column_stack([self._load_rows, np.full(len(self._load_rows), ldof)])
-        self.pattern = Pattern(edof, dm.ndof, extra)
-        flat = edof.reshape(-1)
-        self._fvalid = np.flatnonzero(flat >= 0)
-        self._fdofs = flat[self._fvalid]
         self.nfree = len(dm.free_flat)
+        self._setup_pattern(edof, extra)
         self.base_x = np.array(x, dtype=float)
         self.base_period = float(period)
         self.sigma = 0.0
@@ -88,6 +96,20 @@ class Equilibrium:
         self.A = None
         if dm.ndof > 0:
             self._build_petsc()
+
+    def _setup_pattern(self, edof, extra):
+        """The CSR pattern and the residual scatter map (the rows this process computes)."""
+        dm = self.dm
+        self.pattern = Pattern.from_bonds(self.bi, self.bj, edof, dm.gdof, dm.ldof, dm.ndof, extra)
+        flat = edof.reshape(-1)
+        self._fvalid = np.flatnonzero(flat >= 0)
+        self._fdofs = flat[self._fvalid]
+
+    def linear_kind(self) -> str:
+        """The linear solver this topology uses: "lu", "mumps" or "gamg"."""
+        if self.linear != "auto":
+            return self.linear
+        return "lu" if self.ndof <= self.direct_max_dofs else "gamg"
 
     # -- state <-> unknowns -------------------------------------------------
     @property
@@ -138,8 +160,8 @@ class Equilibrium:
         d, n, f = self._bond_state(x, period)
         ke = element_tangents(n, d, self.bd0, f, self.bs, self.c0)
         extra = None
-        if len(self._load_rows):
-            extra = np.full(len(self._load_rows), 0.0 if frozen_load else -sigma / self.ntop)
+        if len(self.pattern.extra_slot):
+            extra = np.full(len(self.pattern.extra_slot), 0.0 if frozen_load else -sigma / self.ntop)
         return self.pattern.values(ke, extra, diag_shift)
 
     def energy(self, q) -> float:
@@ -156,35 +178,127 @@ class Equilibrium:
         return pot
 
     # -- PETSc ----------------------------------------------------------------
+    comm = None  # COMM_SELF; the distributed subclass sets its own
+
+    def _petsc_comm(self):
+        return get_petsc().COMM_SELF
+
+    def _create_vec(self):
+        return get_petsc().Vec().createSeq(self.ndof, comm=self._petsc_comm())
+
+    def _set_vec(self, v, full):
+        """Put the full unknown vector ``full`` into the PETSc vector ``v``."""
+        v.setArray(full)
+
+    def _get_full(self, v) -> np.ndarray:
+        """The full unknown vector held by the PETSc vector ``v`` (every process)."""
+        return v.getArray(readonly=True).copy()
+
+    def _diag_mean(self, data) -> float:
+        """Mean |diagonal| of the matrix with CSR values ``data``."""
+        d = data[self.pattern.diag_slot]
+        return float(np.mean(np.abs(d))) if len(d) else 0.0
+
     def _build_petsc(self):
         PETSc = get_petsc()
-        self.A = PetscMatrix(self.pattern)
-        n = self.ndof
-        self._xv = PETSc.Vec().createSeq(n, comm=PETSc.COMM_SELF)
-        self._rv = PETSc.Vec().createSeq(n, comm=PETSc.COMM_SELF)
-        snes = PETSc.SNES().create(comm=PETSc.COMM_SELF)
+        self.A = PetscMatrix(self.pattern, comm=self._petsc_comm(), local_rows=self._local_rows())
+        self._xv = self._create_vec()
+        self._rv = self._create_vec()
+        snes = PETSc.SNES().create(comm=self._petsc_comm())
         snes.setOptionsPrefix(self.prefix)
         snes.setType("newtonls")
         snes.setTolerances(rtol=SNES_RTOL, atol=SNES_ATOL * self.c0, stol=SNES_STOL, max_it=SNES_MAX_IT)
         snes.setFunction(self._snes_function, self._rv)
         snes.setJacobian(self._snes_jacobian, self.A.mat)
-        ksp = snes.getKSP()
-        ksp.setType("preonly")
-        pc = ksp.getPC()
-        pc.setType("lu")
-        if self.prefix == PREFIX:
-            # A zero pivot means a floppy mode the local rigidity check did not catch (a
-            # cluster that can move without stretching a bond). It carries no force, so
-            # the residual has no component along it and any step along it is as good as
-            # another: shift the zero pivot instead of failing the linear solve
-            # (docs/stability.md; measured there). Convergence is still judged on |R|.
-            # (petsc4py 3.18 has no PC.setFactorShiftType: set the default in the options
-            # database unless the user gave one, e.g. -ncd_pc_factor_shift_type none)
-            opts = PETSc.Options()
-            if not opts.hasName(self.prefix + "pc_factor_shift_type"):
-                opts.setValue(self.prefix + "pc_factor_shift_type", "nonzero")
+        self._configure_ksp(snes.getKSP(), self.linear_kind())
         snes.setFromOptions()
         self._snes = snes
+
+    def _local_rows(self):
+        return None  # all rows (serial)
+
+    def _configure_ksp(self, ksp, kind):
+        """Set the linear solver of ``ksp`` (its options prefix already set) to ``kind``.
+
+        lu    : preonly + PETSc's LU; a zero pivot is shifted (a floppy mode the local
+                rigidity check did not catch carries no force, so the residual has no
+                component along it and any step along it is as good as another;
+                docs/stability.md). ``-ncd_pc_factor_shift_type none`` turns it off.
+        mumps : preonly + MUMPS LU with null-pivot detection (ICNTL(24) = 1).
+        gamg  : GMRES + smoothed-aggregation AMG with the rigid-body modes of the current
+                positions as near-null space; the interpolation is reused while the
+                topology (this object) lives. A failed Krylov solve falls back to MUMPS
+                for the rest of this topology (see :meth:`solve`).
+        """
+        PETSc = get_petsc()
+        opts = PETSc.Options()
+        prefix = ksp.getOptionsPrefix() or ""
+
+        def default(name, value):  # (petsc4py 3.18 has no PC.setFactorShiftType &c.)
+            if not opts.hasName(prefix + name):
+                opts.setValue(prefix + name, value)
+
+        pc = ksp.getPC()
+        if kind in ("lu", "mumps"):
+            ksp.setType("preonly")
+            pc.setType("lu")
+            if kind == "mumps":
+                pc.setFactorSolverType("mumps")
+                default("mat_mumps_icntl_24", "1")
+            elif prefix == PREFIX:  # Newton's own solve only, as before the descent path
+                default("pc_factor_shift_type", "nonzero")
+        elif kind == "gamg":
+            ksp.setType("gmres")
+            ksp.setTolerances(rtol=KSP_RTOL, atol=1e-14 * self.c0, max_it=KSP_MAX_IT)
+            pc.setType("gamg")
+            default("pc_gamg_reuse_interpolation", "true")
+            default("ksp_gmres_restart", "100")
+            self.A.mat.setNearNullSpace(self._near_null_space())
+        else:
+            raise ValueError(f"unknown linear solver {kind!r}")
+
+    def _near_null_space(self):
+        """Rigid-body modes (x, y translation, in-plane rotation) on the particle unknowns,
+        zero on the period, orthonormalized (PETSc requires it)."""
+        PETSc = get_petsc()
+        if getattr(self, "_nns", None) is not None:
+            return self._nns
+        x = self.base_x
+        c = x - x.mean(axis=0)
+        modes = np.zeros((3, 2 * len(x)))
+        modes[0, 0::2] = 1.0
+        modes[1, 1::2] = 1.0
+        modes[2, 0::2] = -c[:, 1]
+        modes[2, 1::2] = c[:, 0]
+        vecs = []
+        for m in modes:
+            full = np.zeros(self.ndof)
+            full[: self.nfree] = m[self.dm.free_flat]
+            v = self._create_vec()
+            self._set_vec(v, full)
+            for u in vecs:  # Gram-Schmidt with PETSc's (parallel) dot products
+                v.axpy(-v.dot(u), u)
+            v.normalize()
+            vecs.append(v)
+        self._nns = PETSc.NullSpace().create(vectors=vecs, comm=self._petsc_comm())
+        self._nns_vecs = vecs
+        return self._nns
+
+    def _fall_back(self, ksp):
+        """Switch ``ksp`` to MUMPS for the rest of this topology (after GAMG failed)."""
+        ksp.setType("preonly")
+        ksp.setTolerances(rtol=KSP_RTOL)
+        pc = ksp.getPC()
+        pc.setType("lu")
+        pc.setFactorSolverType("mumps")
+        opts = get_petsc().Options()
+        prefix = ksp.getOptionsPrefix() or ""
+        if not opts.hasName(prefix + "mat_mumps_icntl_24"):
+            opts.setValue(prefix + "mat_mumps_icntl_24", "1")
+        self.fell_back = True
+
+    def _uses_krylov(self, ksp) -> bool:
+        return ksp.getType() != "preonly"
 
     def _snes_function(self, snes, X, F):
         F.setArray(self.residual(X.getArray(readonly=True)))
@@ -193,20 +307,30 @@ class Equilibrium:
         self.A.set_values(self.jacobian_values(X.getArray(readonly=True)))
 
     def solve(self, q0, sigma=None, history=False):
-        """Newton from q0. Returns (q, converged, reason, iterations)."""
+        """Newton from q0. Returns (q, converged, reason, iterations).
+
+        When the linear solve fails under an iterative solver, the solve is repeated
+        once from q0 with MUMPS (``fell_back`` is then set; the runner counts it).
+        """
         if sigma is not None:
             self.sigma = float(sigma)
         if self.ndof == 0:
             return np.zeros(0), True, 1, 0
         snes = self._snes
-        if history:
-            snes.setConvergenceHistory(length=SNES_MAX_IT + 1, reset=True)
-        self._xv.setArray(q0)
-        with np.errstate(all="ignore"):
-            snes.solve(None, self._xv)
-        reason = snes.getConvergedReason()
+        for attempt in range(2):
+            if history:
+                snes.setConvergenceHistory(length=SNES_MAX_IT + 1, reset=True)
+            self._set_vec(self._xv, q0)
+            with np.errstate(all="ignore"):
+                snes.solve(None, self._xv)
+            reason = snes.getConvergedReason()
+            ksp = snes.getKSP()
+            if reason == SNES_DIVERGED_LINEAR_SOLVE and attempt == 0 and self._uses_krylov(ksp):
+                self._fall_back(ksp)
+                continue
+            break
         its = snes.getIterationNumber()
-        q = self._xv.getArray(readonly=True).copy()
+        q = self._get_full(self._xv)
         if history:
             self.history = np.asarray(snes.getConvergenceHistory()[0], float)
         ok = reason > 0 and np.isfinite(q).all()
@@ -217,28 +341,35 @@ class Equilibrium:
         return q, bool(ok), int(reason), int(its)
 
     def linear_solve(self, data, rhs):
-        """Solve A(data) dq = rhs with a direct KSP (prefix ``ncd_descent_``); None on failure."""
+        """Solve A(data) dq = rhs (prefix ``ncd_descent_``, same solver kind as Newton's,
+        MUMPS if that fails); None on failure. ``rhs`` and the result are full vectors."""
         PETSc = get_petsc()
         if self._ksp_descent is None:
-            ksp = PETSc.KSP().create(comm=PETSc.COMM_SELF)
+            ksp = PETSc.KSP().create(comm=self._petsc_comm())
             ksp.setOptionsPrefix(self.prefix + "descent_")
-            ksp.setType("preonly")
-            ksp.getPC().setType("lu")
             ksp.setOperators(self.A.mat)
+            self._configure_ksp(ksp, self.linear_kind())
             ksp.setFromOptions()
             self._ksp_descent = ksp
-            self._bv = self._rv.duplicate()
-            self._sv = self._rv.duplicate()
+            self._bv = self._create_vec()
+            self._sv = self._create_vec()
+        ksp = self._ksp_descent
         self.A.set_values(data)
-        self._ksp_descent.setOperators(self.A.mat)
-        self._bv.setArray(rhs)
-        try:
-            self._ksp_descent.solve(self._bv, self._sv)
-        except Exception:  # PETSc.Error: zero pivot and the like
+        ksp.setOperators(self.A.mat)
+        self._set_vec(self._bv, rhs)
+        for attempt in range(2):
+            try:
+                ksp.solve(self._bv, self._sv)
+                failed = ksp.getConvergedReason() < 0
+            except PETSc.Error:  # zero pivot and the like
+                failed = True
+            if failed and attempt == 0 and self._uses_krylov(ksp):
+                self._fall_back(ksp)
+                continue
+            break
+        if failed:
             return None
-        if self._ksp_descent.getConvergedReason() < 0:
-            return None
-        s = self._sv.getArray(readonly=True).copy()
+        s = self._get_full(self._sv)
         return s if np.isfinite(s).all() else None
 
     def descent_step(self, q, sigma, mu, max_move=None):
@@ -253,7 +384,7 @@ class Equilibrium:
         force = sigma * period if self.control == "stress" else 0.0
         R = self.residual(q, sigma)
         data = self.jacobian_values(q, sigma, frozen_load=True)
-        scale = float(np.mean(np.abs(data[self.pattern.diag_slot]))) or self.c0
+        scale = self._diag_mean(data) or self.c0
         data[self.pattern.diag_slot] += mu * scale
         dq = self.linear_solve(data, -R)
         rnorm = float(np.abs(R).max()) if len(R) else 0.0
@@ -280,17 +411,31 @@ class Equilibrium:
         return np.column_stack([fx, fy]), float(fe[:, 4].sum())
 
     def destroy(self):
-        for name in ("_snes", "_ksp_descent", "_xv", "_rv", "_bv", "_sv"):
+        for name in ("_snes", "_ksp_descent", "_xv", "_rv", "_bv", "_sv", "_nns", "_gather"):
             obj = getattr(self, name, None)
             if obj is not None:
                 obj.destroy()
                 setattr(self, name, None)
+        for v in getattr(self, "_nns_vecs", None) or ():
+            v.destroy()
+        self._nns_vecs = None
         if self.A is not None:
             self.A.destroy()
             self.A = None
 
 
-def initial_moduli(specimen, bonds, c0=1.0):
+def make_equilibrium(specimen, bonds, x, period, control="stress", c0=1.0, prefix=PREFIX,
+                     linear="auto", direct_max_dofs=DIRECT_MAX_DOFS, comm=None) -> Equilibrium:
+    """An :class:`Equilibrium`, distributed over ``comm`` when it has several processes."""
+    if comm is not None and comm.getSize() > 1:
+        from .distributed import DistributedEquilibrium
+
+        return DistributedEquilibrium(comm, specimen, bonds, x, period, control, c0, prefix,
+                                      linear, direct_max_dofs)
+    return Equilibrium(specimen, bonds, x, period, control, c0, prefix, linear, direct_max_dofs)
+
+
+def initial_moduli(specimen, bonds, c0=1.0, **solver):
     """E22 and ν of the specimen at t = 0 from the tangent (MODEL §6).
 
     A unit macro stress δσ22 under stress control: K δq = ∂f_ext/∂σ (the top row's y
@@ -299,7 +444,7 @@ def initial_moduli(specimen, bonds, c0=1.0):
     """
     x = specimen.positions
     period = specimen.period0
-    eq = Equilibrium(specimen, bonds, x, period, control="stress", c0=c0, prefix=PREFIX + "moduli_")
+    eq = make_equilibrium(specimen, bonds, x, period, control="stress", c0=c0, prefix=PREFIX + "moduli_", **solver)
     try:
         if eq.ndof == 0 or not eq.top_loaded:
             return float("nan"), float("nan")
