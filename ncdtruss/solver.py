@@ -89,6 +89,17 @@ class Equilibrium:
         self._setup_pattern(edof, extra)
         self.base_x = np.array(x, dtype=float)
         self.base_period = float(period)
+        # The residual's rounding floor: each bond force carries an error of about
+        # c0 eps |x| / d0 (positions of magnitude |x| are subtracted), and the 2-norm sums
+        # ndof of them, so it grows like sqrt(ndof) |x|: ~1e-14 c0 at 10 x 10 particles,
+        # 1.3e-10 c0 measured at 1000 x 1000. Newton's absolute tolerance stays above it
+        # (unchanged at paper size, where SNES_ATOL is larger), and so does the floor at
+        # which a stalled state is accepted.
+        extent = float(np.abs(self.base_x).max()) if self.base_x.size else 0.0
+        d0 = float(np.mean(self.bd0)) if len(self.bd0) else 1.0
+        rounding = 2.0 * np.finfo(float).eps * np.sqrt(max(self.ndof, 1)) * extent / d0
+        self.atol = self.c0 * max(SNES_ATOL, rounding)
+        self.floor = max(RESIDUAL_FLOOR * self.c0, 10.0 * self.atol)
         self.sigma = 0.0
         self.history = None
         self._snes = None
@@ -207,7 +218,7 @@ class Equilibrium:
         snes = PETSc.SNES().create(comm=self._petsc_comm())
         snes.setOptionsPrefix(self.prefix)
         snes.setType("newtonls")
-        snes.setTolerances(rtol=SNES_RTOL, atol=SNES_ATOL * self.c0, stol=SNES_STOL, max_it=SNES_MAX_IT)
+        snes.setTolerances(rtol=SNES_RTOL, atol=self.atol, stol=SNES_STOL, max_it=SNES_MAX_IT)
         snes.setFunction(self._snes_function, self._rv)
         snes.setJacobian(self._snes_jacobian, self.A.mat)
         self._configure_ksp(snes.getKSP(), self.linear_kind())
@@ -336,7 +347,7 @@ class Equilibrium:
         ok = reason > 0 and np.isfinite(q).all()
         if not ok and np.isfinite(q).all():
             fnorm = float(np.linalg.norm(self.residual(q)))  # recomputed: SNES may keep a stale norm
-            if np.isfinite(fnorm) and fnorm <= RESIDUAL_FLOOR * self.c0:
+            if np.isfinite(fnorm) and fnorm <= self.floor:
                 ok = True  # at the rounding floor: accepted (docs/stability.md)
         return q, bool(ok), int(reason), int(its)
 

@@ -1,0 +1,136 @@
+"""Speed-and-scale machinery, checked against the plain methods it replaces (issue 7):
+the pattern from the particle graph = the sort of every element entry, the Verlet list =
+a fresh tree search, GAMG = LU, and the MUMPS fallback when the Krylov solve fails."""
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from ncdtruss import Config, run
+from ncdtruss.assembly import Pattern
+from ncdtruss.bonds import VerletList, initial_bonds, interaction_radius, pairs_within
+from ncdtruss.config import load
+from ncdtruss.solver import Equilibrium
+from ncdtruss.specimen import generate
+
+
+def _equilibrium(n, control, drop=0.1, seed=1, **kw):
+    sp = generate(n, n + 2, 0.6, seed, min_distance=1e-3)
+    b = initial_bonds(sp.positions, sp.period0, interaction_radius(1.1, 1, 1))
+    b = b.take(np.random.default_rng(seed).random(len(b)) > drop)  # rattlers, floppy spots
+    return sp, Equilibrium(sp, b, sp.positions, sp.period0, control=control, **kw)
+
+
+@pytest.mark.parametrize("control", ["stress", "strain"])
+def test_graph_pattern_gives_the_matrix_of_the_entry_sort(control):
+    sp, eq = _equilibrium(12, control, linear="lu")
+    p = eq.pattern
+    extra = None
+    if len(eq._load_rows):
+        extra = np.column_stack([eq._load_rows, np.full(len(eq._load_rows), eq.dm.ldof)])
+    ref = Pattern(p.edof, p.ndof, extra)
+    rng = np.random.default_rng(3)
+    q = eq.pack(sp.positions, sp.period0) * (1 + 1e-3 * rng.standard_normal(eq.ndof))
+    eq.sigma = -0.01
+    ke_data = eq.jacobian_values(q)
+    d = ref.to_scipy(ref.values(*_kernels(eq, q))).toarray()
+    a = p.to_scipy(ke_data).toarray()
+    assert np.array_equal(a, d)  # same sums in the same order: bit-equal
+    # every structural entry of the reference is in the graph pattern, which adds only
+    # the period column/row entries of the loaded top particles (symmetric structure)
+    rows = np.repeat(np.arange(p.ndof), np.diff(p.indptr))
+    keys = rows * p.ndof + p.cols
+    assert np.isin(ref.rows * ref.ndof + ref.cols, keys).all()
+    assert p.nnz - ref.nnz <= 4 * len(eq._load_rows)
+    assert np.all(np.diff(p.cols)[np.diff(rows) == 0] > 0)  # sorted, unique columns per row
+    assert np.array_equal(p.to_scipy(np.ones(p.nnz)).diagonal(), np.ones(p.ndof))  # diagonal present
+
+
+def _kernels(eq, q):
+    from ncdtruss.element import element_tangents
+
+    x, period = eq.unpack(q)
+    d, n, f = eq._bond_state(x, period)
+    ke = element_tangents(n, d, eq.bd0, f, eq.bs, eq.c0)
+    extra = np.full(len(eq._load_rows), -eq.sigma / eq.ntop) if len(eq._load_rows) else None
+    return ke, extra
+
+
+@settings(max_examples=25, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 10_000), steps=st.integers(1, 12), amp=st.floats(0.005, 0.2),
+       dl=st.floats(-0.05, 0.05))
+def test_verlet_list_returns_exactly_the_tree_search(seed, steps, amp, dl):
+    rng = np.random.default_rng(seed)
+    sp = generate(9, 7, 0.8, seed)
+    radius = interaction_radius(1.1, 1, 1)
+    vl = VerletList(radius)
+    x, period = sp.positions.copy(), sp.period0
+    for _ in range(steps):
+        got = vl.pairs_within(x, period)
+        want = pairs_within(x, period, radius)
+        for g, w in zip(got, want):
+            assert np.array_equal(g, w)
+        x = x + amp * radius * rng.uniform(-1, 1, x.shape) * rng.random((len(x), 1)) ** 4
+        period = period * (1 + dl * rng.random())
+    assert vl.builds <= vl.calls
+
+
+def test_verlet_list_skips_the_search_for_small_moves():
+    sp = generate(10, 10, 0.5, 0)
+    radius = interaction_radius(1.1, 1, 1)
+    vl = VerletList(radius)
+    x = sp.positions.copy()
+    for k in range(20):  # each step moves every particle 0.1 % of R: 2 x 20 x 0.001 R < skin
+        vl.pairs_within(x + 0.001 * radius * k, sp.period0)
+    assert vl.builds == 1 and vl.calls == 20
+    vl.pairs_within(x + 0.2 * radius, sp.period0)  # moved by more than half the skin
+    assert vl.builds == 2
+
+
+def test_gamg_run_equals_the_lu_run():
+    base = ["specimen.nx=12", "specimen.ny=12", "load.increments=20"]
+    a = run(load(None, base + ["solver.linear=lu"]))
+    b = run(load(None, base + ["solver.linear=gamg"]))
+    assert a.summary["detachments"] == b.summary["detachments"] > 0
+    assert b.summary["linear_fallbacks"] == 0
+    for k in ("eps11", "eps22", "U", "W"):
+        scale = np.abs(a[k]).max()
+        assert np.abs(a[k] - b[k]).max() <= 1e-9 * scale, k
+
+
+def test_failed_krylov_solve_falls_back_to_mumps():
+    from ncdtruss._petsc import get_petsc
+
+    opts = get_petsc().Options()
+    opts["ncd_ksp_max_it"] = 1  # GAMG cannot converge in one iteration: every Newton solve fails
+    try:
+        sp, eq = _equilibrium(10, "stress", drop=0.0, linear="gamg")
+        q0 = eq.pack(sp.positions, sp.period0)
+        q, ok, reason, its = eq.solve(q0, -0.005)
+        assert eq.fell_back and ok and reason > 0
+        assert np.abs(eq.residual(q)).max() < 1e-10
+        _, lu = _equilibrium(10, "stress", drop=0.0, linear="lu")
+        q_lu, ok_lu, _, _ = lu.solve(q0, -0.005)
+        assert ok_lu and np.abs(q - q_lu).max() < 1e-10
+        eq.destroy()
+        lu.destroy()
+    finally:
+        opts.delValue("ncd_ksp_max_it")
+
+
+def test_near_null_space_is_orthonormal_rigid_motion():
+    sp, eq = _equilibrium(8, "stress", drop=0.0, linear="gamg")
+    eq.A.set_values(eq.jacobian_values(eq.pack(sp.positions, sp.period0), 0.0))
+    vecs = [v.getArray() for v in eq._nns_vecs]
+    g = np.array([[u @ v for v in vecs] for u in vecs])
+    assert np.allclose(g, np.eye(3), atol=1e-12)
+    assert len(vecs) == 3 and all(abs(v[-1]) < 1e-15 for v in vecs)  # zero on the period
+    eq.destroy()
+
+
+def test_auto_picks_direct_small_and_gamg_large():
+    sp, eq = _equilibrium(8, "stress", linear="auto")
+    assert eq.linear_kind() == "lu"
+    eq.destroy()
+    sp, eq = _equilibrium(8, "stress", linear="auto", direct_max_dofs=10)
+    assert eq.linear_kind() == "gamg"
+    eq.destroy()
