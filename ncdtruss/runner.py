@@ -623,7 +623,11 @@ class Runner:
         cfg = self.cfg
         sp = self.specimen
         if not hasattr(self, "moduli"):
-            self.moduli = initial_moduli(sp, self.initial_bonds, self.c0, **self._solver_kw)
+            # under stress control the run's first topology is the moduli's (same bonds,
+            # positions and boundary conditions): reuse it
+            reuse = self.control == "stress" and self.bonds is self.initial_bonds and self.eq is None
+            self.moduli = initial_moduli(sp, self.initial_bonds, self.c0,
+                                         eq=self.equilibrium() if reuse else None, **self._solver_kw)
         e22, nu = self.moduli
         targets = cfg.load.resolved_targets()
         nb = len(targets) - 1

@@ -446,16 +446,24 @@ def make_equilibrium(specimen, bonds, x, period, control="stress", c0=1.0, prefi
     return Equilibrium(specimen, bonds, x, period, control, c0, prefix, linear, direct_max_dofs)
 
 
-def initial_moduli(specimen, bonds, c0=1.0, **solver):
+def initial_moduli(specimen, bonds, c0=1.0, eq=None, **solver):
     """E22 and ν of the specimen at t = 0 from the tangent (MODEL §6).
 
     A unit macro stress δσ22 under stress control: K δq = ∂f_ext/∂σ (the top row's y
     gets L0 / n_top). E22 = δσ / δε22 and ν = −δε11 / δε22 with δε22 = δH / H0,
     δε11 = δL / L0.
+
+    ``eq``: the stress-controlled :class:`Equilibrium` of exactly this bond set at the
+    initial positions, if the caller has one (a run under stress control does): its
+    matrix is reused instead of building another topology (at 10^6 particles that
+    saves ~20 s). Otherwise one is built with the options prefix ``ncd_moduli_``.
     """
     x = specimen.positions
     period = specimen.period0
-    eq = make_equilibrium(specimen, bonds, x, period, control="stress", c0=c0, prefix=PREFIX + "moduli_", **solver)
+    own = eq is None
+    if own:
+        eq = make_equilibrium(specimen, bonds, x, period, control="stress", c0=c0, prefix=PREFIX + "moduli_",
+                              **solver)
     try:
         if eq.ndof == 0 or not eq.top_loaded:
             return float("nan"), float("nan")
@@ -472,4 +480,5 @@ def initial_moduli(specimen, bonds, c0=1.0, **solver):
         nu = -(dL / period) / (top_dy / h0)
         return float(e22), float(nu)
     finally:
-        eq.destroy()
+        if own:
+            eq.destroy()
