@@ -14,7 +14,7 @@ export OMPI_ALLOW_RUN_AS_ROOT ?= 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM ?= 1
 export OMPI_MCA_rmaps_base_oversubscribe ?= 1
 
-.PHONY: demo test test-slow stress paper bench bench-accuracy setup petsc clean distclean help
+.PHONY: demo test test-slow stress paper bench bench-quick bench-accuracy setup petsc clean distclean help
 
 help:
 	@echo "make demo      run the default specimen (output/demo/)"
@@ -22,7 +22,8 @@ help:
 	@echo "make test-slow run the long convergence studies too"
 	@echo "make stress    fuzz 2 x NCD_FUZZ_EXAMPLES (1000) random specimens, 1-3 hours here, and print the summary"
 	@echo "make paper     regenerate the paper's Figs 5-8 and docs/results.md (200 specimens per lambda)"
-	@echo "make bench     run benchmarks/newton_cost.py"
+	@echo "make bench     speed and scale benchmarks: profile, throughput, scaling to 10^6 particles (~1 h)"
+	@echo "make bench-quick  the same on small sizes (a few minutes)"
 	@echo "make bench-accuracy  run time against error for every scheme (benchmarks/work_precision.py)"
 	@echo "make setup     only install (Debian packages, .venv, the package)"
 
@@ -54,8 +55,19 @@ stress: setup
 bench-accuracy: setup
 	$(PY) benchmarks/work_precision.py -o output/bench
 
+# speed and scale (issue 7): per-phase profile and floor ratio (10^2, 10^4, 10^6 particles),
+# ensemble throughput (serial, --jobs 2, mpiexec -n 2), scaling 10^3..10^6 particles with
+# solver configurations and strong scaling on 1 and 2 ranks; tables in output/bench/
 bench: setup
-	$(PY) benchmarks/newton_cost.py
+	@mkdir -p output/bench
+	$(PY) benchmarks/newton_cost.py --csv output/bench/newton_cost
+	$(PY) benchmarks/throughput.py --csv output/bench/throughput.csv
+	$(PY) benchmarks/scaling.py --csv output/bench/scaling
+
+bench-quick: setup
+	$(PY) benchmarks/newton_cost.py --quick
+	$(PY) benchmarks/throughput.py --quick
+	$(PY) benchmarks/scaling.py --quick
 
 setup: $(STAMP)
 

@@ -134,3 +134,42 @@ def test_auto_picks_direct_small_and_gamg_large():
     sp, eq = _equilibrium(8, "stress", linear="auto", direct_max_dofs=10)
     assert eq.linear_kind() == "gamg"
     eq.destroy()
+
+
+def _log_counts(tmp_path, sets):
+    """Run the CLI with -log_view; event name -> count, and the run's summary."""
+    import subprocess
+    import sys
+
+    from ncdtruss.io import read_summary
+
+    cmd = [sys.executable, "-m", "ncdtruss.cli", "run", "-q", "-o", str(tmp_path)]
+    for s in sets:
+        cmd += ["--set", s]
+    p = subprocess.run(cmd + ["-log_view"], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    counts = {}
+    for line in p.stdout.splitlines():
+        parts = line.split()
+        if len(parts) > 2 and parts[1].isdigit():
+            counts[parts[0]] = int(parts[1])
+    return counts, read_summary(str(tmp_path))
+
+
+@pytest.mark.parametrize("linear", ["lu", "gamg"])
+def test_factorization_and_amg_hierarchy_are_reused_while_the_topology_lives(tmp_path, linear):
+    # the lambda = 0 lattice with S = 1: no pair comes within R, no bond detaches, so the
+    # whole history is one topology
+    sets = ["specimen.disorder=0", "material.detach_strain=1", "load.increments=6", f"solver.linear={linear}"]
+    counts, s = _log_counts(tmp_path, sets)
+    assert s["attachments"] == 0 and s["detachments"] == 0
+    its = s["newton_iterations"]
+    assert its >= 12
+    if linear == "lu":
+        # one symbolic factorization for Newton's KSP and one for the moduli's solve;
+        # one numeric factorization per Newton iteration (+ the moduli's)
+        assert counts["MatLUFactorSym"] == 2
+        assert counts["MatLUFactorNum"] == its + 1
+    else:
+        assert counts["PCGAMGProl"] == 2          # the interpolation: built once per KSP
+        assert counts["PCSetUp_GAMG+"] == its + 1  # Galerkin products per new matrix
