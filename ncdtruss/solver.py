@@ -231,7 +231,7 @@ class Equilibrium:
     def _configure_ksp(self, ksp, kind):
         """Set the linear solver of ``ksp`` (its options prefix already set) to ``kind``.
 
-        lu    : preonly + PETSc's LU; a zero pivot is shifted (a floppy mode the local
+        lu    : preonly + PETSc's LU with AMD ordering; a zero pivot is shifted (a floppy mode the local
                 rigidity check did not catch carries no force, so the residual has no
                 component along it and any step along it is as good as another;
                 docs/stability.md). ``-ncd_pc_factor_shift_type none`` turns it off.
@@ -256,8 +256,13 @@ class Equilibrium:
             if kind == "mumps":
                 pc.setFactorSolverType("mumps")
                 default("mat_mumps_icntl_24", "1")
-            elif prefix == PREFIX:  # Newton's own solve only, as before the descent path
-                default("pc_factor_shift_type", "nonzero")
+            else:
+                # AMD: the smallest factor and the fastest factorization at every size
+                # measured (3.5x faster than PETSc's default ND at 100 x 100, whose factor
+                # has 1.7x the nonzeros; docs/scaling.md)
+                default("pc_factor_mat_ordering_type", "amd")
+                if prefix == PREFIX:  # Newton's own solve only, as before the descent path
+                    default("pc_factor_shift_type", "nonzero")
         elif kind == "gamg":
             ksp.setType("gmres")
             ksp.setTolerances(rtol=KSP_RTOL, atol=1e-14 * self.c0, max_it=KSP_MAX_IT)
