@@ -184,7 +184,7 @@ def _cmd_run(args, petsc_args):
     cfg.output.dir = outdir
     init_petsc(petsc_args)
     from .checkpoint import RunWriter, restore
-    from .io import write_run
+    from .io import write_records
     from .runner import Runner
     from .series import observers_for
 
@@ -222,7 +222,7 @@ def _cmd_run(args, petsc_args):
         if bar is not None:
             bar.stop()
     if root:
-        write_run(result, outdir, cfg)
+        write_records(result, outdir)  # config.toml and positions.csv: written at the start
         cp = os.path.join(outdir, "checkpoint.npz")
         if result.outcome != "interrupted" and os.path.exists(cp):
             os.unlink(cp)  # the run is over: its records are complete

@@ -89,7 +89,7 @@ class SolverConfig:
                                  # smoothed-aggregation AMG, rigid-body near-null space, MUMPS
                                  # fallback), "auto": LU up to direct_max_dofs unknowns, GAMG above
                                  # (MUMPS instead of LU on several MPI ranks)
-    direct_max_dofs: int = 100000  # "auto": largest system solved directly
+    direct_max_dofs: int = 30000  # "auto": largest system solved directly (~120 x 120 particles)
 
 
 @dataclass

@@ -40,8 +40,10 @@ SNES_MAX_IT = 50
 # rounding floor next to a nearly floppy mode): three orders above SNES_ATOL, far below
 # any bond force that matters (c0 S >= 1e-4 c0 in practice).
 RESIDUAL_FLOOR = 1e-9
-# solver.linear = "auto": direct below this many unknowns, GAMG above (benchmarks/scaling.py)
-DIRECT_MAX_DOFS = 100000
+# solver.linear = "auto": direct below this many unknowns, GAMG above. benchmarks/scaling.py,
+# one loading increment: LU (AMD) 0.71 s, GAMG 0.65 s at 10^4 particles (2e4 unknowns);
+# 14.8 s against 7.5 s at 10^5 (docs/scaling.md)
+DIRECT_MAX_DOFS = 30000
 # GAMG's Krylov solve: tight enough that Newton keeps its quadratic rate to SNES_ATOL
 KSP_RTOL = 1e-9
 KSP_MAX_IT = 1000
@@ -104,6 +106,7 @@ class Equilibrium:
         self.history = None
         self._snes = None
         self._ksp_descent = None
+        self._bv = self._sv = None
         self.A = None
         if dm.ndof > 0:
             self._build_petsc()
@@ -356,20 +359,32 @@ class Equilibrium:
                 ok = True  # at the rounding floor: accepted (docs/stability.md)
         return q, bool(ok), int(reason), int(its)
 
-    def linear_solve(self, data, rhs):
+    def linear_solve(self, data, rhs, newton_ksp=False):
         """Solve A(data) dq = rhs (prefix ``ncd_descent_``, same solver kind as Newton's,
-        MUMPS if that fails); None on failure. ``rhs`` and the result are full vectors."""
+        MUMPS if that fails); None on failure. ``rhs`` and the result are full vectors.
+
+        ``newton_ksp``: use Newton's own KSP (its options, and under GAMG its hierarchy,
+        which the next Newton solve then reuses) instead of the descent path's.
+        """
         PETSc = get_petsc()
-        if self._ksp_descent is None:
+        if newton_ksp:
+            if self._bv is None:
+                self._bv = self._create_vec()
+                self._sv = self._create_vec()
+            ksp = self._snes.getKSP()
+            ksp.setOperators(self.A.mat)
+        elif self._ksp_descent is None:
             ksp = PETSc.KSP().create(comm=self._petsc_comm())
             ksp.setOptionsPrefix(self.prefix + "descent_")
             ksp.setOperators(self.A.mat)
             self._configure_ksp(ksp, self.linear_kind())
             ksp.setFromOptions()
             self._ksp_descent = ksp
-            self._bv = self._create_vec()
-            self._sv = self._create_vec()
-        ksp = self._ksp_descent
+            if self._bv is None:
+                self._bv = self._create_vec()
+                self._sv = self._create_vec()
+        if not newton_ksp:
+            ksp = self._ksp_descent
         self.A.set_values(data)
         ksp.setOperators(self.A.mat)
         self._set_vec(self._bv, rhs)
@@ -475,7 +490,8 @@ def initial_moduli(specimen, bonds, c0=1.0, eq=None, **solver):
         q = eq.pack(x, period)
         rhs = np.zeros(eq.ndof)
         rhs[eq.top_ydof] = period / eq.ntop
-        dq = eq.linear_solve(eq.jacobian_values(q, 0.0), rhs)
+        # under GAMG Newton's KSP: its hierarchy is then the first Newton solve's
+        dq = eq.linear_solve(eq.jacobian_values(q, 0.0), rhs, newton_ksp=eq.linear_kind() == "gamg")
         if dq is None:
             return float("nan"), float("nan")
         top_dy = dq[eq.top_ydof].mean()

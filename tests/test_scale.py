@@ -171,5 +171,6 @@ def test_factorization_and_amg_hierarchy_are_reused_while_the_topology_lives(tmp
         assert counts["MatLUFactorSym"] == 2
         assert counts["MatLUFactorNum"] == its + 1
     else:
-        assert counts["PCGAMGProl"] == 2          # the interpolation: built once per KSP
+        # the interpolation: built once, the moduli's solve shares Newton's KSP
+        assert counts["PCGAMGProl"] == 1
         assert counts["PCSetUp_GAMG+"] == its + 1  # Galerkin products per new matrix
