@@ -14,7 +14,7 @@ your own):
     lu          --set solver.linear=lu                 PETSc's serial LU, the package's default
                                                        ordering (AMD since commit 1ce0431)
     lu-nd       ... -ncd_pc_factor_mat_ordering_type nd    PETSc's own default ordering
-    lu-amd      ... -ncd_pc_factor_mat_ordering_type amd   (the same as lu today)
+    lu-amd      ... -ncd_pc_factor_mat_ordering_type amd   (the same as lu: not in the default set)
     mumps       --set solver.linear=mumps              MUMPS LU (its own ordering)
     gamg        --set solver.linear=gamg               GMRES + GAMG, rigid-body near-null space
     cg-gamg     ... -ncd_ksp_type cg                   CG instead of GMRES (the Jacobian is not
@@ -40,9 +40,10 @@ splits the run's time without a second run or PETSc's log:
     startup    interpreter, imports, config, PETSc initialisation
     setup      specimen + bonds (Runner()), then all of the run before state 0 is
                recorded: the first topology (DOF map, pattern, matrix, SNES), the t = 0
-               moduli ("moduli": one linear solve on the initial tangent, for a direct
-               solver a factorization; its KSP has its own options prefix, ncd_descent_
-               or ncd_moduli_descent_, so the ncd_ options above do not reach it) and
+               moduli ("moduli": one linear solve on the initial tangent; under GAMG on
+               Newton's own KSP, whose hierarchy the increment then reuses; for a direct
+               solver a factorization on the KSP with prefix ncd_descent_, which the
+               ncd_ options above do not reach) and
                Newton at σ = 0 (0 iterations: the stress-free state is in equilibrium)
     increment  state 0 recorded -> increment 1 done: Newton at σ = -1.5e-4 on the
                existing topology plus the attach-detach update (with the records)
@@ -588,7 +589,7 @@ def parse_args(argv):
                     "time ~ N^p; strong scaling of gamg on 1 vs 2 MPI ranks. Medians of subprocess runs.",
         epilog="configurations: " + "; ".join(f"{k}: {v[0]}" for k, v in CONFIGS.items()))
     ap.add_argument("--sizes", help="comma-separated n (specimen n x n; default 32,100,316,1000)")
-    ap.add_argument("--configs", help=f"comma-separated configurations (default all: {','.join(CONFIGS)})")
+    ap.add_argument("--configs", help=f"comma-separated configurations (default all but lu-amd: {','.join(CONFIGS)})")
     ap.add_argument("--config", action="append", default=[], metavar="NAME=OPTIONS",
                     help="add a configuration, e.g. 'thr02=--set solver.linear=gamg -ncd_pc_gamg_threshold 0.02' "
                          "(an option --set solver.linear=lu|mumps marks it direct)")
@@ -626,7 +627,7 @@ def main(argv=None):
     elif args.quick:
         configs = list(QUICK_CONFIGS)
     else:
-        configs = [c for c in CONFIGS]
+        configs = [c for c in CONFIGS if c != "lu-amd"]  # lu-amd = lu (AMD is the default)
     configs += [s.partition("=")[0].strip() for s in args.config if s.partition("=")[0].strip() not in configs]
     bad = [c for c in configs if c not in CONFIGS]
     if bad:

@@ -107,6 +107,9 @@ class DistributedEquilibrium(Equilibrium):
     def _local_rows(self):
         return self.hi - self.lo
 
+    def _row_range(self):
+        return self.lo, self.hi
+
     def _check_replicated(self, bonds):
         """Every process must hold the same bond set (replicated decisions)."""
         n = self.specimen.n

@@ -269,19 +269,61 @@ class Equilibrium:
         elif kind == "gamg":
             ksp.setType("gmres")
             ksp.setTolerances(rtol=KSP_RTOL, atol=1e-14 * self.c0, max_it=KSP_MAX_IT)
-            pc.setType("gamg")
-            default("pc_gamg_reuse_interpolation", "true")
             default("ksp_gmres_restart", "100")
-            self.A.mat.setNearNullSpace(self._near_null_space())
+            if self.dm.ldof < 0:
+                pc.setType("gamg")
+                default("pc_gamg_reuse_interpolation", "true")
+                self.A.mat.setNearNullSpace(self._near_null_space())
+            else:
+                # The period L couples every unknown on the seam (a row and column of
+                # ~4 ny entries) and spoils AMG's aggregation: AMG gets the particle
+                # block, L its own one-unknown block, multiplicatively (block
+                # Gauss-Seidel). 23 instead of 35 GMRES iterations at 1e5 particles.
+                pc.setType("fieldsplit")
+                iu, il = self._split_is()
+                pc.setFieldSplitIS(("u", iu), ("l", il))
+                pc.setFieldSplitType(PETSc.PC.CompositeType.MULTIPLICATIVE)
+                iu.compose("nearnullspace", self._near_null_space(particles_only=True))
+                default("fieldsplit_u_ksp_type", "preonly")
+                default("fieldsplit_u_pc_type", "gamg")
+                default("fieldsplit_u_pc_gamg_reuse_interpolation", "true")
+                default("fieldsplit_l_ksp_type", "preonly")
+                default("fieldsplit_l_pc_type", "jacobi")
         else:
             raise ValueError(f"unknown linear solver {kind!r}")
 
-    def _near_null_space(self):
-        """Rigid-body modes (x, y translation, in-plane rotation) on the particle unknowns,
-        zero on the period, orthonormalized (PETSc requires it)."""
+    def _row_range(self):
+        """The rows (unknowns) this process owns."""
+        return 0, self.ndof
+
+    def _vec(self, lo, hi, n):
+        """A PETSc vector of global size n whose rows [lo, hi) this process owns."""
         PETSc = get_petsc()
-        if getattr(self, "_nns", None) is not None:
-            return self._nns
+        if self._petsc_comm().getSize() == 1:
+            return PETSc.Vec().createSeq(n, comm=PETSc.COMM_SELF)
+        return PETSc.Vec().createMPI((hi - lo, n), comm=self._petsc_comm())
+
+    def _split_is(self):
+        """Index sets of the particle unknowns and of the period, rows of this process."""
+        PETSc = get_petsc()
+        if getattr(self, "_is", None) is None:
+            lo, hi = self._row_range()
+            ulo, uhi = min(lo, self.nfree), min(hi, self.nfree)
+            ldof = self.dm.ldof
+            owns = 1 if lo <= ldof < hi else 0
+            comm = self._petsc_comm()
+            self._is = (PETSc.IS().createStride(uhi - ulo, ulo, 1, comm=comm),
+                        PETSc.IS().createStride(owns, ldof, 1, comm=comm))
+        return self._is
+
+    def _near_null_space(self, particles_only=False):
+        """Rigid-body modes (x, y translation, in-plane rotation) on the particle unknowns,
+        zero on the period (or without it: ``particles_only``), orthonormalized (PETSc
+        requires it)."""
+        PETSc = get_petsc()
+        key = "_nns_u" if particles_only else "_nns"
+        if getattr(self, key, None) is not None:
+            return getattr(self, key)
         x = self.base_x
         c = x - x.mean(axis=0)
         modes = np.zeros((3, 2 * len(x)))
@@ -289,19 +331,23 @@ class Equilibrium:
         modes[1, 1::2] = 1.0
         modes[2, 0::2] = -c[:, 1]
         modes[2, 1::2] = c[:, 0]
+        lo, hi = self._row_range()
+        n = self.nfree if particles_only else self.ndof
+        lo, hi = min(lo, n), min(hi, n)
         vecs = []
         for m in modes:
-            full = np.zeros(self.ndof)
+            full = np.zeros(n)
             full[: self.nfree] = m[self.dm.free_flat]
-            v = self._create_vec()
-            self._set_vec(v, full)
+            v = self._vec(lo, hi, n)
+            v.setArray(full[lo:hi])
             for u in vecs:  # Gram-Schmidt with PETSc's (parallel) dot products
                 v.axpy(-v.dot(u), u)
             v.normalize()
             vecs.append(v)
-        self._nns = PETSc.NullSpace().create(vectors=vecs, comm=self._petsc_comm())
-        self._nns_vecs = vecs
-        return self._nns
+        ns = PETSc.NullSpace().create(vectors=vecs, comm=self._petsc_comm())
+        setattr(self, key, ns)
+        self._nns_vecs = (getattr(self, "_nns_vecs", None) or []) + vecs
+        return ns
 
     def _fall_back(self, ksp):
         """Switch ``ksp`` to MUMPS for the rest of this topology (after GAMG failed)."""
@@ -442,11 +488,14 @@ class Equilibrium:
         return np.column_stack([fx, fy]), float(fe[:, 4].sum())
 
     def destroy(self):
-        for name in ("_snes", "_ksp_descent", "_xv", "_rv", "_bv", "_sv", "_nns", "_gather"):
+        for name in ("_snes", "_ksp_descent", "_xv", "_rv", "_bv", "_sv", "_nns", "_nns_u", "_gather"):
             obj = getattr(self, name, None)
             if obj is not None:
                 obj.destroy()
                 setattr(self, name, None)
+        for obj in getattr(self, "_is", None) or ():
+            obj.destroy()
+        self._is = None
         for v in getattr(self, "_nns_vecs", None) or ():
             v.destroy()
         self._nns_vecs = None

@@ -119,11 +119,18 @@ def test_failed_krylov_solve_falls_back_to_mumps():
 
 def test_near_null_space_is_orthonormal_rigid_motion():
     sp, eq = _equilibrium(8, "stress", drop=0.0, linear="gamg")
-    eq.A.set_values(eq.jacobian_values(eq.pack(sp.positions, sp.period0), 0.0))
-    vecs = [v.getArray() for v in eq._nns_vecs]
-    g = np.array([[u @ v for v in vecs] for u in vecs])
-    assert np.allclose(g, np.eye(3), atol=1e-12)
-    assert len(vecs) == 3 and all(abs(v[-1]) < 1e-15 for v in vecs)  # zero on the period
+    assert eq.dm.ldof >= 0  # the period gets its own field: the modes live on the particles
+    vecs = np.array([v.getArray() for v in eq._nns_vecs])
+    assert vecs.shape == (3, eq.nfree)
+    assert np.allclose(vecs @ vecs.T, np.eye(3), atol=1e-12)
+    # they span the rigid motions of the free coordinates: translations and the rotation
+    x = sp.positions - sp.positions.mean(axis=0)
+    rigid = np.zeros((3, 2 * sp.n))
+    rigid[0, 0::2], rigid[1, 1::2] = 1.0, 1.0
+    rigid[2, 0::2], rigid[2, 1::2] = -x[:, 1], x[:, 0]
+    rigid = rigid[:, eq.dm.free_flat]
+    residual = rigid - (rigid @ vecs.T) @ vecs
+    assert np.abs(residual).max() < 1e-10 * np.abs(rigid).max()
     eq.destroy()
 
 
