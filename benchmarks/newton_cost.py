@@ -341,13 +341,14 @@ class KspJob:
         self.x.destroy()
 
 
-def direct_lu_ksp():
-    """The floor's linear solve: a KSP of its own, preonly + PETSc LU (options prefix floor_)."""
+def direct_lu_ksp(eq):
+    """The floor's linear solve: a KSP of its own, preonly + PETSc LU with the package's
+    LU defaults (AMD ordering; options prefix floor_), so that floor and Newton factor
+    the same way."""
     PETSc = get_petsc()
     ksp = PETSc.KSP().create(comm=PETSc.COMM_SELF)
     ksp.setOptionsPrefix("floor_")
-    ksp.setType("preonly")
-    ksp.getPC().setType("lu")
+    eq._configure_ksp(ksp, "lu")
     ksp.setFromOptions()
     return ksp
 
@@ -394,7 +395,7 @@ def measure(case, reps, solve_reps):
     # the phases, the whole iterations (SNES, baseline) and the linear solves (the SNES's
     # KSP, the floor's) in turns, so that the ratios between them see the same machine
     jobs, ph = phase_jobs(case, sigma)
-    floor = direct_lu_ksp() if out["kind"] == "lu" else None
+    floor = direct_lu_ksp(eq) if out["kind"] == "lu" else None
     kj = {"linear": KspJob(eq._snes.getKSP(), case, ph)}
     if floor is not None:
         kj["floor_lu"] = KspJob(floor, case, ph)
