@@ -197,10 +197,7 @@ class DistributedEquilibrium(Equilibrium):
     def _jacobian_rows(self, x, period, sigma, frozen_load=False, diag_shift=0.0):
         d, n, f = self._local_bonds(x, period)
         ke = element_tangents(n, d, self.lbd0, f, self.lbs, self.c0)
-        extra = None
-        if len(self.pattern.extra_slot):
-            extra = np.full(len(self.pattern.extra_slot), 0.0 if frozen_load else -sigma / self.ntop)
-        return self.pattern.values(ke, extra, diag_shift)
+        return self._csr_values(ke, sigma, frozen_load, diag_shift)
 
     def _snes_function(self, snes, X, F):
         x, period = self._read_needed(X)

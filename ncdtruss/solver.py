@@ -173,6 +173,10 @@ class Equilibrium:
         x, period = self.unpack(q)
         d, n, f = self._bond_state(x, period)
         ke = element_tangents(n, d, self.bd0, f, self.bs, self.c0)
+        return self._csr_values(ke, sigma, frozen_load, diag_shift)
+
+    def _csr_values(self, ke, sigma, frozen_load=False, diag_shift=0.0):
+        """CSR values from element tangents ``ke`` and the load coupling ∂R_y,top/∂L."""
         extra = None
         if len(self.pattern.extra_slot):
             extra = np.full(len(self.pattern.extra_slot), 0.0 if frozen_load else -sigma / self.ntop)
