@@ -31,7 +31,7 @@ CHECKPOINT = "checkpoint.npz"
 FORMAT = 1
 _BOND_FIELDS = ("i", "j", "shift", "d0", "born")
 _SCALARS = ("period", "load", "n_det", "n_att", "e_det", "work", "newton_total", "_its", "avalanche",
-            "_new_avalanche", "_elastic_since_record", "_rung")
+            "_new_avalanche", "_elastic_since_record", "_rung", "linear_fallbacks")
 
 
 def _bonds_arrays(prefix, b: Bonds, out):
@@ -107,8 +107,8 @@ def restore(run_dir: str, progress=None, observers=(), hooks=(), comm=None) -> R
     r._last_detached = bool(z["last_detached"])
     r.moduli = tuple(float(v) for v in z["moduli"])
     for k in _SCALARS:
-        v = z[k]
-        setattr(r, k, v.item())
+        if k in z:  # (linear_fallbacks: absent from checkpoints written before it existed)
+            setattr(r, k, z[k].item())
     r.bonds = _bonds_from("bonds", z)
     d, a = _bonds_from("since_det", z), _bonds_from("since_att", z)
     r.detached_since = [d] if len(d) else []
