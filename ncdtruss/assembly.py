@@ -53,8 +53,9 @@ class Pattern:
         """The same pattern as ``Pattern(edof, ndof, extra)``, built from the particle
         graph instead of sorting every element entry: O(b log b) on the 2b + n node
         pairs, then the 2 × 2 blocks (and the period's row and column) laid out in
-        order. At 10^6 particles this is ~10× faster and needs ~5× less memory than
-        the sort of the 25 b element entries.
+        order. At 10^6 particles the topology build (DOF map, pattern, matrix, SNES)
+        takes 18 s and 4.6 GB peak this way, 24 s and 6.4 GB with the sort of the 25 b
+        element entries (measured; the pattern alone is ~12 s).
 
         bi, bj : (b,) particles of each bond (the rows of ``edof``)
         gdof   : (n, 2) DOF of each particle coordinate or −1; DOFs must be numbered in
