@@ -95,8 +95,8 @@ from ncdtruss._petsc import get_petsc  # noqa: E402
 from ncdtruss.bonds import VerletList, initial_bonds, interaction_radius, pairs_within  # noqa: E402
 from ncdtruss.config import SERIES_FIELDS  # noqa: E402
 from ncdtruss.element import element_forces, element_tangents  # noqa: E402
-from ncdtruss.io import atomic_write, table_csv, write_records  # noqa: E402
-from ncdtruss.series import VTU_DIR, VtuSeries, network_frame  # noqa: E402
+from ncdtruss.io.files import atomic_write, table_csv, write_records  # noqa: E402
+from ncdtruss.io.series import VTU_DIR, VtuSeries, network_frame  # noqa: E402
 from ncdtruss.solver import SNES_ATOL, SNES_MAX_IT, SNES_RTOL, Equilibrium  # noqa: E402
 
 SIGMA = -0.005

@@ -42,7 +42,7 @@ OUTCOMES = ["completed", "runaway", "mechanism", "solver_failure", "failed"]
 
 def outcomes_table(root, n, jobs, out):
     from ncdtruss import config
-    from ncdtruss.ensemble import run_ensemble
+    from ncdtruss.studies.ensemble import run_ensemble
 
     lines = []
     for load, lo in LOADS.items():
@@ -74,7 +74,8 @@ def outcomes_table(root, n, jobs, out):
 def runaway_check(root, n, out):
     """Strain control on every specimen that ran away under the full ladder at the defaults."""
     from ncdtruss import config, run
-    from ncdtruss.ensemble import read_specimen, specimen_config
+    from ncdtruss.studies.ensemble import specimen_config
+    from ncdtruss.studies.store import read_specimen
 
     base = config.load(os.path.join(root, "raw_ladder", "ensemble.toml"))
     lim = base.solver.runaway_strain

@@ -244,7 +244,7 @@ def main():
     ap.add_argument("-o", "--output", default="output/bench")
     a = ap.parse_args()
     from ncdtruss import init_petsc
-    from ncdtruss.io import atomic_write, table_csv
+    from ncdtruss.io.files import atomic_write, table_csv
 
     init_petsc([])
     os.makedirs(a.output, exist_ok=True)

@@ -12,7 +12,7 @@ import sys
 import numpy as np
 
 import ncdtruss
-from ncdtruss.io import write_run
+from ncdtruss.io.files import write_run
 
 # The configuration holds the paper's defaults; change what you need.
 cfg = ncdtruss.Config()

@@ -13,7 +13,7 @@ import sys
 import numpy as np
 
 import ncdtruss
-from ncdtruss.io import write_run
+from ncdtruss.io.files import write_run
 
 out = sys.argv[1] if len(sys.argv) > 1 else "output/examples/positions"
 os.makedirs(out, exist_ok=True)

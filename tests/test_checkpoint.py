@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from conftest import small_config
-from ncdtruss.checkpoint import CHECKPOINT, restore, save
-from ncdtruss.io import read_records, records_csv, write_run
+from ncdtruss.io.checkpoint import CHECKPOINT, restore, save
+from ncdtruss.io.files import read_records, records_csv, write_run
 from ncdtruss.runner import COLUMN_NAMES, Runner
 
 
@@ -46,7 +46,7 @@ def test_killed_run_leaves_valid_records_and_restarts_exactly(tmp_path):
     args = ["--set", "specimen.disorder=0.5", "--set", "load.increments=600", "--set", "specimen.nx=8",
             "--set", "specimen.ny=8"]
     ref, cut = tmp_path / "ref", tmp_path / "cut"
-    cmd = [sys.executable, "-m", "ncdtruss.cli", "run", "-q"]
+    cmd = [sys.executable, "-m", "ncdtruss", "run", "-q"]
     assert subprocess.run(cmd + args + ["-o", str(ref)]).returncode == 0
     proc = subprocess.Popen(cmd + args + ["-o", str(cut), "--checkpoint-every", "50"])
     t0 = time.monotonic()

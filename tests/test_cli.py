@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from ncdtruss.cli import main, split_petsc_args
-from ncdtruss.io import read_records, read_summary, read_table
+from ncdtruss.io.files import read_records, read_summary, read_table
 
 
 def test_split_petsc_args():
@@ -21,7 +21,7 @@ def test_split_petsc_args():
 
 
 def run_cli(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "ncdtruss.cli", *args], capture_output=True, text=True, cwd=cwd)
+    return subprocess.run([sys.executable, "-m", "ncdtruss", *args], capture_output=True, text=True, cwd=cwd)
 
 
 def test_cli_end_to_end(tmp_path):

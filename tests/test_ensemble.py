@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 from conftest import small_config
-from ncdtruss.aggregate import aggregate, history_table, linfit
-from ncdtruss.ensemble import read_specimen, run_ensemble, specimen_config, specimen_dir
-from ncdtruss.io import atomic_write
+from ncdtruss.studies.aggregate import aggregate, history_table, linfit
+from ncdtruss.studies.ensemble import run_ensemble, specimen_config
+from ncdtruss.studies.store import read_specimen, specimen_dir
+from ncdtruss.io.files import atomic_write
 from ncdtruss.runner import COLUMN_NAMES, make_specimen
 
 ARGS = ["--set", "specimen.nx=6", "--set", "specimen.ny=6", "--set", "load.increments=20",
@@ -100,7 +101,7 @@ def _tables(root):
 
 
 def test_serial_jobs_and_mpi_give_identical_aggregates(tmp_path):
-    cli = [sys.executable, "-m", "ncdtruss.cli", "ensemble", "-q"] + ARGS
+    cli = [sys.executable, "-m", "ncdtruss", "ensemble", "-q"] + ARGS
     p = _run_cli(cli + ["-o", str(tmp_path / "serial")])
     assert p.returncode == 0, p.stderr
     p = _run_cli(cli + ["-o", str(tmp_path / "jobs"), "--jobs", "2"])
@@ -121,7 +122,7 @@ def test_serial_jobs_and_mpi_give_identical_aggregates(tmp_path):
 
 def test_killed_ensemble_resumes_to_the_same_aggregates(tmp_path):
     args = ["--set", "specimen.nx=8", "--set", "specimen.ny=8", "--lambdas", "0.5", "--specimens", "8"]
-    cli = [sys.executable, "-m", "ncdtruss.cli", "ensemble", "-q"] + args
+    cli = [sys.executable, "-m", "ncdtruss", "ensemble", "-q"] + args
     assert _run_cli(cli + ["-o", str(tmp_path / "ref")]).returncode == 0
     cut = tmp_path / "cut"
     proc = subprocess.Popen(cli + ["-o", str(cut)])

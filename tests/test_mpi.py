@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from ncdtruss.io import read_records, read_summary, read_table
+from ncdtruss.io.files import read_records, read_summary, read_table
 
 pytestmark = pytest.mark.skipif(shutil.which("mpiexec") is None, reason="no mpiexec")
 
@@ -18,7 +18,7 @@ ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIR
 
 
 def _run(out, sets, ranks=None):
-    cmd = [sys.executable, "-m", "ncdtruss.cli", "run", "-q", "-o", str(out)]
+    cmd = [sys.executable, "-m", "ncdtruss", "run", "-q", "-o", str(out)]
     for s in sets:
         cmd += ["--set", s]
     if ranks:

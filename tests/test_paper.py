@@ -4,7 +4,7 @@ import os
 import numpy as np
 import pytest
 
-from ncdtruss.io import read_table
+from ncdtruss.io.files import read_table
 
 FIGS = ("fig5.png", "fig6.png", "fig7.png", "fig8.png", "calibration.png")
 CSVS = ("fig5.csv", "fig7.csv", "fig8.csv", "calibration.csv")
@@ -12,7 +12,7 @@ CSVS = ("fig5.csv", "fig7.csv", "fig8.csv", "calibration.csv")
 
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
-    from ncdtruss.paper import run_paper
+    from ncdtruss.studies.paper import run_paper
 
     out = str(tmp_path_factory.mktemp("paper"))
     page, wall = run_paper(out, quick=True, jobs=2, log=None)

@@ -15,13 +15,13 @@ pv = pytest.importorskip("pyvista")
 iio = pytest.importorskip("imageio.v3")
 
 from ncdtruss.cli import main  # noqa: E402
-from ncdtruss.io import read_records, read_table  # noqa: E402
-from ncdtruss.render import ATTACHED_COLOR, DETACHED_COLOR, select_states  # noqa: E402
+from ncdtruss.io.files import read_records, read_table  # noqa: E402
+from ncdtruss.io.render import ATTACHED_COLOR, DETACHED_COLOR, select_states  # noqa: E402
 from ncdtruss.errors import InputError  # noqa: E402
 
 
 def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "ncdtruss.cli", *args], capture_output=True, text=True)
+    return subprocess.run([sys.executable, "-m", "ncdtruss", *args], capture_output=True, text=True)
 
 
 @pytest.fixture(scope="module")

@@ -148,9 +148,9 @@ def _log_counts(tmp_path, sets):
     import subprocess
     import sys
 
-    from ncdtruss.io import read_summary
+    from ncdtruss.io.files import read_summary
 
-    cmd = [sys.executable, "-m", "ncdtruss.cli", "run", "-q", "-o", str(tmp_path)]
+    cmd = [sys.executable, "-m", "ncdtruss", "run", "-q", "-o", str(tmp_path)]
     for s in sets:
         cmd += ["--set", s]
     p = subprocess.run(cmd + ["-log_view"], capture_output=True, text=True, timeout=300)

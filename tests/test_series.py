@@ -16,7 +16,7 @@ from ncdtruss import run  # noqa: E402
 from ncdtruss.bonds import pair_keys  # noqa: E402
 from ncdtruss.config import SERIES_FIELDS  # noqa: E402
 from ncdtruss.errors import InputError  # noqa: E402
-from ncdtruss.series import SeriesWriter, network_frame, observers_for  # noqa: E402
+from ncdtruss.io.series import SeriesWriter, network_frame, observers_for  # noqa: E402
 from conftest import small_config  # noqa: E402
 
 

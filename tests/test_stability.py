@@ -113,8 +113,8 @@ def test_non_finite_state_stops_the_specimen_with_a_reason(monkeypatch):
 
 
 def test_nan_specimen_never_reaches_ensemble_means(tmp_path, monkeypatch):
-    from ncdtruss.aggregate import aggregate
-    from ncdtruss.ensemble import run_specimen, _base_dict
+    from ncdtruss.studies.aggregate import aggregate
+    from ncdtruss.studies.ensemble import run_specimen, _base_dict
 
     base = small_config(load__increments=10).validate()
     bd = _base_dict(base)

@@ -33,11 +33,15 @@ CASES = {
                   "load.increments=10"], 1, "run"),
     # the iterative linear solver (GMRES + field split with GAMG)
     "gamg": (["solver.linear=gamg", "specimen.nx=12", "specimen.ny=12", "load.increments=30"], 1, "run"),
-    # one specimen distributed over two MPI ranks (MUMPS)
+    # one specimen distributed over two MPI ranks (MUMPS); compared to TOLERANCE below
     "mpi2-relaxed": (["load.increments=40"], 2, "run"),
     # a small ensemble: per-specimen summaries and the aggregate tables
     "ensemble": (["specimen.nx=6", "specimen.ny=6", "load.increments=20"], 1, "ensemble"),
 }
+# Cases compared to a relative tolerance instead of bit for bit, and why. Two MPI ranks
+# are not bit-reproducible from one run to the next (measured: the last 2-3 digits move,
+# ~1e-14 relative): the order of MUMPS's parallel sums and of MPI's reductions varies.
+TOLERANCE = {"mpi2-relaxed": 1e-12}
 ENSEMBLE_ARGS = ["--lambdas", "0.3,0.6", "--specimens", "3"]
 # summary keys that are not results (they depend on the machine and the moment)
 VOLATILE = ("wall_time_s",)

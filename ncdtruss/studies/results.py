@@ -11,6 +11,8 @@ import os
 
 import numpy as np
 
+from ..outcomes import COMPLETED
+
 
 def _f(v, fmt="{:.3g}"):
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
@@ -30,8 +32,8 @@ def _mean_rec(h):
 
 
 def write_results(out, res5, st5, t_stress, t_strain, mod, f8, cal, plan, timings, wall, jobs, linfit):
-    from .io import atomic_write
-    from .paper import unloading_metrics
+    from ..io.files import atomic_write
+    from .analysis import unloading_metrics
 
     L = []
     w = L.append
@@ -48,7 +50,7 @@ def write_results(out, res5, st5, t_stress, t_strain, mod, f8, cal, plan, timing
     # ---- Fig 5 ------------------------------------------------------------------------
     s5 = res5.summary
     rec5 = res5.records
-    m5 = unloading_metrics(rec5, s5["E22"]) if s5["outcome"] == "completed" else {}
+    m5 = unloading_metrics(rec5, s5["E22"]) if s5["outcome"] == COMPLETED else {}
     w("## Fig. 5: one specimen (lambda = 0.5)\n")
     w("![Fig. 5](fig5.png)\n")
     w("Stages: A elastic start, B first detachment (yield), C first attachment after it, D peak (unloading "
@@ -315,7 +317,7 @@ def _peak_row(f8, peak):
 
 def _strain_peaks(t_strain, lam):
     """Peak |sigma22| of each strain-controlled specimen of ``lam`` (from its records)."""
-    from .ensemble import read_specimen
+    from .store import read_specimen
 
     out = []
     root = t_strain.get("root")

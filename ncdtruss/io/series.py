@@ -48,10 +48,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .config import SERIES_FIELDS, SERIES_FORMATS
-from .element import axial_force, geometry
-from .errors import InputError
-from .io import atomic_write
+from ..config import SERIES_FIELDS, SERIES_FORMATS
+from ..element import axial_force, geometry
+from ..errors import InputError
+from .files import atomic_write
 
 POINT_FIELDS = ("displacement", "particle_id", "boundary", "net_force")
 CELL_FIELDS = ("axial_force", "strain", "d0", "born", "attached")

@@ -12,39 +12,17 @@ through ``matplotlib.figure.Figure`` (the Agg canvas, no pyplot state, no displa
 """
 from __future__ import annotations
 
-import argparse
 import os
 
-from .errors import InputError
+from ..errors import InputError
 
 FIGURES = ("stress_strain.png", "bonds.png", "energy.png")
 NEEDED = ("state", "sigma22", "sigma22_norm", "eps11", "eps22", "bonds", "detachments", "attachments",
           "W", "U", "D", "E_det")
 
 
-def add_parser(sub):
-    p = sub.add_parser(
-        "plot", help="plot a run's stress-strain curve, bond counts and energy budget (PNGs)",
-        description="Plot the records of a run (records.csv) with matplotlib: " + ", ".join(FIGURES) + ".",
-        epilog="example:\n  ncdtruss plot output/demo            # -> output/demo/plots/*.png",
-        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory holding records.csv")
-    p.add_argument("-o", "--output", metavar="OUTDIR", help="where to write the PNGs (default RUN_DIR/plots)")
-    p.add_argument("--dpi", type=int, default=150, help="resolution of the PNGs (default 150)")
-    p.set_defaults(func=_cmd_plot)
-    return p
-
-
-def _cmd_plot(args, petsc_args=()):
-    if petsc_args:
-        raise InputError(f"plot takes no PETSc options (got {' '.join(petsc_args)})")
-    for p in plot(args.run_dir, args.output, args.dpi):
-        print(p)
-    return 0
-
-
 def _records(run_dir):
-    from .io import read_records
+    from .files import read_records
 
     path = os.path.join(run_dir, "records.csv")
     if not os.path.isfile(path):

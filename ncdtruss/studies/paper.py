@@ -21,7 +21,6 @@ command reuses finished specimens) and written to DIR (default ``output/paper``)
 """
 from __future__ import annotations
 
-import argparse
 import copy
 import math
 import os
@@ -31,7 +30,9 @@ import time
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
+from ..outcomes import COMPLETED, RUNAWAY
+from .analysis import stages, unloading_metrics
 
 STRESS_LAMBDAS = [0.2, 0.4, 0.6, 0.8]
 MODULI_LAMBDAS = [round(0.1 * k, 1) for k in range(11)]
@@ -53,54 +54,6 @@ class Plan:
         self.peaks = [-0.0075, -0.015] if quick else PEAKS
 
 
-# -- per-run analysis ----------------------------------------------------------------
-def loading_unloading(rec):
-    """Indices of the loading branch (0) and unloading branch (1) states."""
-    return np.flatnonzero(rec["branch"] == 0), np.flatnonzero(rec["branch"] == 1)
-
-
-def stages(rec):
-    """State indices of the stages of Fig. 5: A elastic start, B first detachment (yield),
-    C the plastic stage where half the loading's detachments have happened (attachments
-    have partly restored the stiffness between avalanches), D the peak (unloading
-    starts), E the end of unloading."""
-    det = rec["detachments"]
-    load_i, unl_i = loading_unloading(rec)
-    out = {"A": int(load_i[min(len(load_i) - 1, max(1, len(load_i) // 10))]) if len(load_i) else 0}
-    b = np.flatnonzero(det > 0)
-    if len(b) and len(load_i):
-        out["B"] = int(b[0] - 1)
-        half = 0.5 * det[load_i[-1]]
-        c = np.flatnonzero((det >= half) & (rec["branch"] == 0))
-        if len(c) and c[0] > b[0]:
-            out["C"] = int(c[0])
-    if len(load_i):
-        out["D"] = int(load_i[-1])
-    if len(unl_i):
-        out["E"] = int(unl_i[-1])
-    return out
-
-
-def unloading_metrics(rec, e22):
-    """Modulus of the first fifth of unloading (relative to the initial E22), detachments
-    during the last quarter of unloading, peak strain, and the secant modulus at the peak."""
-    load_i, unl_i = loading_unloading(rec)
-    if len(unl_i) < 4 or len(load_i) < 2:
-        return {}
-    k = unl_i[: max(2, len(unl_i) // 5)]
-    k = np.r_[load_i[-1], k]
-    slope = np.polyfit(rec["eps22"][k], rec["sigma22"][k], 1)[0]
-    q = unl_i[int(0.75 * len(unl_i)):]
-    det_end = float(rec["detachments"][unl_i[-1]] - rec["detachments"][q[0] - 1])  # a mean can be fractional
-    pk = load_i[-1]
-    secant = rec["sigma22"][pk] / rec["eps22"][pk] if rec["eps22"][pk] != 0 else math.nan
-    det_load = int(rec["detachments"][pk])
-    att_load = int(rec["attachments"][pk])
-    return {"unloading_modulus_ratio": slope / e22, "detachments_end_of_unloading": det_end,
-            "secant_modulus_ratio_at_peak": secant / e22, "peak_eps22": float(rec["eps22"][pk]),
-            "detachments_loading": det_load, "attachments_loading": att_load}
-
-
 # -- the pieces ------------------------------------------------------------------------
 def _ens(base, lambdas, n, root, jobs, petsc_args, keep_records=True):
     from .ensemble import run_ensemble
@@ -112,9 +65,9 @@ def _ens(base, lambdas, n, root, jobs, petsc_args, keep_records=True):
 def fig5(out, base):
     """One λ = 0.5 specimen: the lone specimen of the default seed (``ncdtruss run`` at
     the defaults draws the same one)."""
-    from .io import table_csv, atomic_write
-    from .runner import run
-    from .series import SeriesWriter
+    from ..io.files import table_csv, atomic_write
+    from ..runner import run
+    from ..io.series import SeriesWriter
 
     cfg = copy.deepcopy(base)
     cfg.specimen.disorder = 0.5
@@ -128,12 +81,12 @@ def fig5(out, base):
                              "detachments", "attachments")},
         [f"Fig. 5: one lambda = 0.5 specimen, seed {cfg.specimen.seed}; stages (state): " +
          ", ".join(f"{k}={v}" for k, v in st.items())]))
-    from .io import write_run
+    from ..io.files import write_run
 
     write_run(res, run_dir, cfg)
     pictures = {}
     try:
-        from .render import render
+        from ..io.render import render
 
         for name, s in st.items():
             pngs = render(run_dir, states=str(s), color="force", size=(700, 560),
@@ -147,10 +100,10 @@ def fig5(out, base):
 
 def moduli_table(n, lambdas, seed=0, nx=10, ny=10, connectivity=1.1, c0=1.0):
     """⟨E22⟩, ⟨ν⟩, ⟨M⟩ at t = 0 for ``n`` specimens per λ (one LU each, no load path)."""
-    from .bonds import initial_bonds, interaction_radius
-    from .runner import normalization, specimen_seed
-    from .solver import initial_moduli
-    from .specimen import generate
+    from ..bonds import initial_bonds, interaction_radius
+    from ..runner import normalization, specimen_seed
+    from ..solver import initial_moduli
+    from ..specimen import generate
 
     vfe = normalization(connectivity, 1.0, 1.0, c0)
     radius = interaction_radius(connectivity, 1.0, 1.0)
@@ -181,7 +134,7 @@ def moduli_table(n, lambdas, seed=0, nx=10, ny=10, connectivity=1.1, c0=1.0):
 
 def calibration(out, base, plan, jobs, petsc_args):
     """Scan S × reading of σ_c × re-attach rule at λ = 0.5; score against Fig. 5's description."""
-    from .ensemble import read_specimen
+    from .store import read_specimen
 
     rows = {k: [] for k in ("S", "reading", "reattach", "n", "completed", "runaway", "nu0", "det_loading",
                             "att_loading", "secant_ratio_at_peak", "unloading_modulus_ratio", "residual_eps22",
@@ -204,7 +157,7 @@ def calibration(out, base, plan, jobs, petsc_args):
                     s, rec = got
                     outs.append(s["outcome"])
                     nus.append(s.get("nu", math.nan))
-                    if s["outcome"] == "completed" and rec is not None:
+                    if s["outcome"] == COMPLETED and rec is not None:
                         mt = unloading_metrics(rec, s["E22"])
                         mt["residual_eps22"] = s["residual_eps22"]
                         mets.append(mt)
@@ -214,7 +167,7 @@ def calibration(out, base, plan, jobs, petsc_args):
                     v = [m[key] for m in mets if key in m]
                     return float(np.mean(v)) if v else math.nan
 
-                comp = outs.count("completed")
+                comp = outs.count(COMPLETED)
                 res, peak = mean("residual_eps22"), mean("peak_eps22")
                 crit = {
                     "completes": comp >= 0.5 * len(outs),
@@ -226,7 +179,7 @@ def calibration(out, base, plan, jobs, petsc_args):
                 }
                 score = sum(bool(v) for v in crit.values())
                 for key, v in (("S", S), ("reading", reading), ("reattach", rule), ("n", len(outs)),
-                               ("completed", comp), ("runaway", outs.count("runaway")),
+                               ("completed", comp), ("runaway", outs.count(RUNAWAY)),
                                ("nu0", float(np.mean(nus)) if nus else math.nan),
                                ("det_loading", mean("detachments_loading")), ("att_loading", mean("attachments_loading")),
                                ("secant_ratio_at_peak", mean("secant_modulus_ratio_at_peak")),
@@ -382,10 +335,10 @@ def plot_calibration(path, cal):
 
 # -- the command ---------------------------------------------------------------------------
 def run_paper(out, quick=False, jobs=1, petsc_args=(), docs=False, log=print):
-    from . import config as config_mod
+    from .. import config as config_mod
     from .aggregate import linfit
-    from .ensemble import read_specimen
-    from .io import atomic_write, table_csv
+    from .store import read_specimen
+    from ..io.files import atomic_write, table_csv
 
     plan = Plan(quick)
     t0 = time.perf_counter()
@@ -432,7 +385,7 @@ def run_paper(out, quick=False, jobs=1, petsc_args=(), docs=False, log=print):
             _ens(cfg, STRESS_LAMBDAS, plan.n_peaks, root, jobs, petsc_args, keep_records=False)
             for lam in STRESS_LAMBDAS:
                 got = [read_specimen(root, lam, k) for k in range(plan.n_peaks)]
-                done = [g[0] for g in got if g is not None and g[0]["outcome"] == "completed"]
+                done = [g[0] for g in got if g is not None and g[0]["outcome"] == COMPLETED]
                 vals = {key: float(np.mean([d[src] for d in done])) if done else math.nan
                         for key, src in (("det_mean", "detachments"), ("att_mean", "attachments"),
                                          ("Wp_mean", "plastic_energy"), ("res_eps22_mean", "residual_eps22"),
@@ -475,29 +428,3 @@ def run_paper(out, quick=False, jobs=1, petsc_args=(), docs=False, log=print):
         atomic_write(os.path.join("docs", "results.md"), text)
     return page, wall
 
-
-def add_parser(sub):
-    p = sub.add_parser("paper", help="regenerate the paper's Figs 5-8, the calibration scan and docs/results.md",
-                       description="Run every ensemble behind the paper's results (resumable), write the figures "
-                                   "(PNG) with the CSV behind each, and the results page checking the paper's "
-                                   "claims. Full size: 200 specimens per lambda.",
-                       epilog="examples:\n  ncdtruss paper --quick -o output/paper_quick\n"
-                              "  ncdtruss paper --jobs 2 --docs        # what `make paper` runs",
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("-o", "--output", default="output/paper", metavar="DIR", help="output directory (default output/paper)")
-    p.add_argument("--quick", action="store_true", help="few specimens (CI, tests): the same pipeline")
-    p.add_argument("--jobs", type=int, default=1, help="local worker processes for the ensembles")
-    p.add_argument("--docs", action="store_true", help="also write docs/results.md and docs/img/paper/")
-    p.set_defaults(func=_cmd_paper)
-    return p
-
-
-def _cmd_paper(args, petsc_args):
-    from ._petsc import init_petsc
-
-    if args.jobs < 1:
-        raise InputError(f"--jobs = {args.jobs}: expected an integer >= 1")
-    init_petsc(petsc_args)
-    page, wall = run_paper(args.output, args.quick, args.jobs, petsc_args, args.docs)
-    print(f"results page {page} ({wall:.0f} s)")
-    return 0

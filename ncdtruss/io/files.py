@@ -22,7 +22,7 @@ import tempfile
 
 import numpy as np
 
-from .runner import COLUMNS, EVENT_COLUMNS, Result
+from ..runner import COLUMNS, EVENT_COLUMNS, Result
 
 
 _UMASK = os.umask(0)

@@ -31,18 +31,11 @@ import sys
 import time
 import traceback
 
-from .config import Config, from_dict
-from .errors import InputError
+from ..config import Config, from_dict
+from ..errors import InputError
+from ..outcomes import FAILED, INTERRUPTED, SOLVER_FAILURE
+from .store import lambda_values, read_specimen, specimen_dir
 
-FINISHED_OUTCOMES = ("completed", "runaway", "mechanism", "solver_failure", "failed")
-
-
-def lambda_dir(root: str, lam: float) -> str:
-    return os.path.join(root, "runs", f"lambda_{lam:.3f}")
-
-
-def specimen_dir(root: str, lam: float, k: int) -> str:
-    return os.path.join(lambda_dir(root, lam), f"s{k:06d}")
 
 
 def specimen_config(base: Config, lam: float, k: int) -> Config:
@@ -64,15 +57,15 @@ def _base_dict(base: Config) -> dict:
 def run_specimen(base_dict: dict, lam: float, k: int, root: str, keep_records: bool = True) -> dict:
     """Run one specimen and write its records and summary; returns the summary.
     Never raises for a failed run: the failure is the recorded outcome."""
-    from .io import atomic_write, records_csv, _jsonable
-    from .runner import run
+    from ..io.files import atomic_write, records_csv, _jsonable
+    from ..runner import run
 
     out = specimen_dir(root, lam, k)
     t0 = time.perf_counter()
     try:
         cfg = specimen_config(from_dict(base_dict), lam, k)
         res = run(cfg)
-        if res.outcome == "interrupted":  # Ctrl-C inside the run: stop the ensemble, keep nothing of it
+        if res.outcome == INTERRUPTED:  # Ctrl-C inside the run: stop the ensemble, keep nothing of it
             raise KeyboardInterrupt
         summary = dict(res.summary)
         os.makedirs(out, exist_ok=True)
@@ -81,42 +74,24 @@ def run_specimen(base_dict: dict, lam: float, k: int, root: str, keep_records: b
     except KeyboardInterrupt:
         raise
     except Exception as e:  # noqa: BLE001 - recorded, the ensemble goes on
-        summary = {"outcome": "failed", "reason": f"{type(e).__name__}: {e}",
+        summary = {"outcome": FAILED, "reason": f"{type(e).__name__}: {e}",
                    "traceback": traceback.format_exc(limit=5)}
     summary.update({"lambda": float(lam), "index": int(k), "seed": int(base_dict["specimen"]["seed"]),
                     "wall_time_s": time.perf_counter() - t0})
-    if summary["outcome"] != "interrupted":
+    if summary["outcome"] != INTERRUPTED:
         os.makedirs(out, exist_ok=True)
         atomic_write(os.path.join(out, "summary.json"), json.dumps(_jsonable(summary), indent=1) + "\n")
     return summary
 
 
-def read_specimen(root: str, lam: float, k: int):
-    """(summary, records or None) of a finished specimen, or None if it is not finished."""
-    d = specimen_dir(root, lam, k)
-    path = os.path.join(d, "summary.json")
-    if not os.path.exists(path):
-        return None
-    with open(path) as fh:
-        summary = json.load(fh)
-    if summary.get("outcome") not in FINISHED_OUTCOMES:
-        return None
-    rec = None
-    if os.path.exists(os.path.join(d, "records.csv")):
-        from .io import read_records
-
-        rec = read_records(d)
-    return summary, rec
-
-
 def _check_base(root: str, base: Config):
     """Write ensemble.toml, or check that an existing one has the same base config."""
-    from .io import atomic_write
+    from ..io.files import atomic_write
 
     path = os.path.join(root, "ensemble.toml")
     mine = _base_dict(base)
     if os.path.exists(path):
-        from .config import load
+        from ..config import load
 
         other = _base_dict(load(path))
         if other != mine:
@@ -130,7 +105,7 @@ def _check_base(root: str, base: Config):
 
 def _worker_init(petsc_args):
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    from ._petsc import init_petsc
+    from .._petsc import init_petsc
 
     init_petsc(list(petsc_args))
 
@@ -162,7 +137,7 @@ class _Bar:
             self.bar.start()
 
     def advance(self, summary):
-        if summary.get("outcome") in ("failed", "solver_failure"):
+        if summary.get("outcome") in (FAILED, SOLVER_FAILURE):
             self.failed += 1
         if self.bar is not None:
             self.bar.update(self.task, advance=1, failed=self.failed)
@@ -294,9 +269,9 @@ def _run_pool(bd, pending, root, jobs, petsc_args, progress, keep_records=True) 
 
 
 def _record_failure(root, lam, k, bd, reason):
-    from .io import atomic_write
+    from ..io.files import atomic_write
 
-    s = {"outcome": "failed", "reason": reason, "lambda": lam, "index": k, "seed": bd["specimen"]["seed"]}
+    s = {"outcome": FAILED, "reason": reason, "lambda": lam, "index": k, "seed": bd["specimen"]["seed"]}
     out = specimen_dir(root, lam, k)
     os.makedirs(out, exist_ok=True)
     atomic_write(os.path.join(out, "summary.json"), json.dumps(s, indent=1) + "\n")
@@ -309,19 +284,6 @@ def parse_lambdas(text: str):
     except ValueError:
         raise InputError(f"--lambdas {text!r}: expected comma-separated numbers in [0, 1], e.g. 0.2,0.4,0.6") from None
     return vals
-
-
-def lambda_values(root: str):
-    """The λ values present in an ensemble directory."""
-    d = os.path.join(root, "runs")
-    if not os.path.isdir(d):
-        return []
-    return sorted(float(n.split("_", 1)[1]) for n in os.listdir(d) if n.startswith("lambda_"))
-
-
-def count_specimens(root: str, lam: float) -> int:
-    d = lambda_dir(root, lam)
-    return len([n for n in os.listdir(d) if n.startswith("s")]) if os.path.isdir(d) else 0
 
 
 __all__ = ["run_ensemble", "run_specimen", "read_specimen", "specimen_config", "specimen_dir",

@@ -17,13 +17,12 @@ start-up).
 """
 from __future__ import annotations
 
-import argparse
 import os
 
 import numpy as np
 
-from .bonds import pair_keys
-from .errors import InputError
+from ..bonds import pair_keys
+from ..errors import InputError
 
 COLORS = {
     # --color: (cell field, scalar-bar title, colour map, symmetric range)
@@ -37,54 +36,6 @@ PARTICLE_COLOR = "#202020"
 GHOST_COLOR = "#9a9a9a"
 SEAM_COLOR = "#555555"
 IMAGE_SHADE = "#ececec"
-
-EPILOG = """\
-examples:
-  ncdtruss run --write vtu -o output/demo_series
-  ncdtruss render output/demo_series                      # the last state, coloured by force
-  ncdtruss render output/demo_series --states 0,120,last --color strain
-  ncdtruss render output/demo_series --states all:4 --gif --size 800x600
-
-Files: OUTDIR/state_SSSSSS_COLOR.png per state, OUTDIR/network_COLOR.gif with --gif.
-The series is written by `ncdtruss run --write vtu` (or xdmf); see docs/visualization.md.
-"""
-
-
-def add_parser(sub):
-    p = sub.add_parser(
-        "render", help="render PNGs (and a GIF) of the bond network from a run's time series",
-        description="Render the bond network of a run off-screen from the time series the run wrote "
-                    "(network.pvd, else network.xdmf): bonds coloured by a field, newly attached bonds "
-                    "highlighted, bonds detached since the previous written state dashed, the periodic "
-                    "seam drawn. Works on finished and interrupted runs.",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory written by `ncdtruss run --write ...`")
-    p.add_argument("--states", default="last", metavar="LIST",
-                   help="written states to render: 'last' (default), 'first', 'all', or a comma list of "
-                        "state indices and inclusive ranges, e.g. '0,50-80,last'; append ':K' to an "
-                        "'all' or a range to take every K-th written state, e.g. 'all:5'")
-    p.add_argument("--color", choices=tuple(COLORS), default="force",
-                   help="colour the bonds by axial force [c0] (default), strain, or age (states since "
-                        "the bond was born)")
-    p.add_argument("--gif", action="store_true",
-                   help="also write an animated GIF of the rendered states (OUTDIR/network_COLOR.gif)")
-    p.add_argument("--fps", type=float, default=8.0, help="GIF frames per second (default 8)")
-    p.add_argument("--size", default="1200x900", metavar="WxH",
-                   help="image size in pixels (default 1200x900)")
-    p.add_argument("-o", "--output", metavar="OUTDIR", help="where to write the pictures (default RUN_DIR/render)")
-    p.set_defaults(func=_cmd_render)
-    return p
-
-
-def _cmd_render(args, petsc_args=()):
-    if petsc_args:
-        raise InputError(f"render takes no PETSc options (got {' '.join(petsc_args)})")
-    paths = render(args.run_dir, states=args.states, color=args.color, size=parse_size(args.size),
-                   outdir=args.output, gif=args.gif, fps=args.fps)
-    for p in paths:
-        print(p)
-    return 0
-
 
 def parse_size(text) -> tuple:
     try:

@@ -26,9 +26,10 @@ import warnings
 
 import numpy as np
 
-from .ensemble import read_specimen
+from ..outcomes import COMPLETED, FINISHED
+from .store import read_specimen
 
-OUTCOME_ORDER = ("completed", "runaway", "mechanism", "solver_failure", "failed")
+OUTCOME_ORDER = FINISHED
 SPECIMEN_COLUMNS = ["lambda", "index", "outcome", "E22", "E22_norm", "nu", "initial_bonds", "final_bonds",
                     "detachments", "attachments", "residual_eps11", "residual_eps22", "plastic_energy",
                     "E_det", "plastic_poisson", "final_sigma22", "runaway_sigma22", "first_detachment_sigma22",
@@ -88,7 +89,7 @@ def history_table(specimens):
         if rec is None or len(rec.get("state", [])) == 0:
             continue
         idx, keys = level_rows(rec)
-        if summ is not None and summ.get("outcome") != "completed" and len(idx) > 1:
+        if summ is not None and summ.get("outcome") != COMPLETED and len(idx) > 1:
             # a run that stopped within its last increment (runaway, failure) did not reach
             # that level's load: leave the level out
             idx, keys = idx[:-1], keys[:-1]
@@ -149,7 +150,7 @@ def aggregate(root: str, lambdas, specimens: int):
             st = _stats([s.get(c, math.nan) if s.get(c) is not None else math.nan for s, _ in got])
             for name, v in zip(("mean", "std", "sem"), st):
                 summary[f"{c}_{name}"].append(v)
-        done = [(s, r) for s, r in got if s["outcome"] == "completed"]
+        done = [(s, r) for s, r in got if s["outcome"] == COMPLETED]
         for c in COMPLETED_STATS:
             st = _stats([s.get(c) if s.get(c) is not None else math.nan for s, _ in done])
             for name, v in zip(("mean", "std", "sem"), st):
@@ -179,7 +180,7 @@ def aggregate(root: str, lambdas, specimens: int):
 
 
 def write_aggregate(tables: dict, outdir: str) -> None:
-    from .io import atomic_write, table_csv
+    from ..io.files import atomic_write, table_csv
 
     os.makedirs(outdir, exist_ok=True)
     atomic_write(os.path.join(outdir, "specimens.csv"),

@@ -22,10 +22,10 @@ import time
 
 import numpy as np
 
-from .bonds import Bonds
-from .errors import InputError
-from .runner import COLUMN_NAMES, Runner
-from .specimen import Specimen
+from ..bonds import Bonds
+from ..errors import InputError
+from ..runner import COLUMN_NAMES, Runner
+from ..specimen import Specimen
 
 CHECKPOINT = "checkpoint.npz"
 FORMAT = 1
@@ -54,7 +54,7 @@ def _concat_bonds(lst):
 
 def save(runner: Runner, path: str) -> None:
     """Write ``runner``'s state to ``path`` (an .npz), atomically."""
-    from .io import atomic_write_bytes
+    from .files import atomic_write_bytes
 
     r = runner
     out = {"format": np.array(FORMAT), "x": r.x, "blocked": r.blocked,
@@ -83,7 +83,7 @@ def save(runner: Runner, path: str) -> None:
 
 def restore(run_dir: str, progress=None, observers=(), hooks=(), comm=None) -> Runner:
     """A Runner positioned at the checkpoint of ``run_dir`` (with its config.toml)."""
-    from .config import load
+    from ..config import load
 
     cpath = os.path.join(run_dir, CHECKPOINT)
     if not os.path.exists(cpath):
@@ -139,7 +139,7 @@ class RunWriter:
         self._last = time.monotonic()
 
     def start(self, runner: Runner) -> None:
-        from .io import atomic_write, positions_csv
+        from .files import atomic_write, positions_csv
 
         os.makedirs(self.outdir, exist_ok=True)
         atomic_write(os.path.join(self.outdir, "config.toml"), self.cfg.to_toml())
@@ -153,7 +153,7 @@ class RunWriter:
             self.flush(runner)
 
     def flush(self, runner: Runner) -> None:
-        from .io import write_records
+        from .files import write_records
 
         write_records(runner.partial_result(), self.outdir)
         self._last = time.monotonic()
