@@ -8,12 +8,14 @@ reach ``petsc4py.init`` first.
 from .bonds import Bonds, initial_bonds, interaction_radius
 from .config import Config, load as load_config
 from .errors import InputError
-from .runner import Result, run, make_specimen, normalization
+from .moduli import normalization
+from .records import Result
+from .driver import Run, make_specimen, run
 from .specimen import Specimen, generate, read_positions
 
 __version__ = "0.1.0"
 
-__all__ = ["Bonds", "Config", "InputError", "Result", "Specimen", "generate", "initial_bonds",
+__all__ = ["Bonds", "Config", "InputError", "Result", "Run", "Specimen", "generate", "initial_bonds",
            "interaction_radius", "load_config", "make_specimen", "normalization", "read_positions",
            "run", "check_environment", "init_petsc"]
 

@@ -111,6 +111,81 @@ def _is_number(s):
         return False
 
 
+class options_defaults:
+    """Context manager: insert PETSc options that are not set yet, remove them on exit.
+
+    ``with options_defaults("ncd_", {"pc_gamg_reuse_interpolation": "true"}): ksp.setFromOptions()``
+    gives the object our default while the user's own options (already in the database,
+    e.g. from the command line) win, and leaves the database as it was found (DOLFINx's
+    way with its solver options): one solver's defaults never leak into another's or into
+    a library user's database. Use it only for options PETSc reads in ``setFromOptions``;
+    set everything else on the objects themselves.
+    """
+
+    def __init__(self, prefix: str, values: dict):
+        self.prefix = prefix or ""
+        self.values = values
+        self.inserted = []
+
+    def __enter__(self):
+        opts = get_petsc().Options()
+        for name, value in self.values.items():
+            key = self.prefix + name
+            if not opts.hasName(key):
+                opts.setValue(key, value)
+                self.inserted.append(key)
+        return self
+
+    def __exit__(self, *exc):
+        opts = get_petsc().Options()
+        for key in self.inserted:
+            opts.delValue(key)
+        self.inserted = []
+        return False
+
+
+# PETSc log events of ncdtruss's phases (``-log_view`` lists them next to PETSc's own
+# SNESSolve, KSPSolve, MatLUFactorNum ...; benchmarks read them with ``getPerfInfo``).
+EVENT_NAMES = {
+    "kernels": "ncd: kernels",              # element forces and tangents of the bonds
+    "assembly": "ncd: assembly",            # element tangents -> CSR values -> the PETSc matrix
+    "topology": "ncd: topology",            # DOF map, pattern, PETSc objects of a new bond set
+    "rules": "ncd: attach-detach",          # the attach-detach update
+    "search": "ncd: neighbour search",      # pairs within R (Verlet list or k-d tree)
+    "events": "ncd: event functions",       # the event scheme's event values and root finding
+    "descent": "ncd: descent path",         # the energy-descent continuation
+    "records": "ncd: records",              # one record per equilibrium state
+    "output": "ncd: output",                # observers: series, flushes, checkpoints
+}
+_EVENTS = {}
+
+
+def event(key: str):
+    """The PETSc log event of phase ``key`` (one of ``EVENT_NAMES``), a context manager."""
+    ev = _EVENTS.get(key)
+    if ev is None:
+        ev = _EVENTS[key] = get_petsc().Log.Event(EVENT_NAMES[key])
+    return ev
+
+
+def event_times() -> dict:
+    """{phase key: (count, seconds)} of ncdtruss's events and PETSc's main ones, since
+    logging began (``PETSc.Log.begin()`` or ``-log_view``)."""
+    PETSc = get_petsc()
+    names = dict(EVENT_NAMES)
+    names.update({"snes": "SNESSolve", "ksp": "KSPSolve", "lu_num": "MatLUFactorNum", "lu_sym": "MatLUFactorSym",
+                  "pc_setup": "PCSetUp", "jacobian": "SNESJacobianEval", "function": "SNESFunctionEval"})
+    out = {}
+    for key, name in names.items():
+        ev = _EVENTS.get(key) if key in EVENT_NAMES else None
+        try:
+            info = (ev or PETSc.Log.Event(name)).getPerfInfo()
+        except PETSc.Error:  # logging not begun
+            return {}
+        out[key] = (int(info["count"]), float(info["time"]))
+    return out
+
+
 def has_coo():
     """COO assembly (Mat.setPreallocationCOO/setValuesCOO) exists from petsc4py 3.23.5."""
     PETSc = get_petsc()

@@ -1,5 +1,4 @@
 """The command line end to end on a 5 x 5 specimen."""
-import json
 import os
 import subprocess
 import sys

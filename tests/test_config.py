@@ -1,7 +1,7 @@
 """Configuration: defaults, overrides, and errors that name the key."""
 import pytest
 
-from ncdtruss import Config, InputError, load_config
+from ncdtruss import InputError, load_config
 
 
 def test_defaults_are_the_papers():

@@ -4,7 +4,7 @@ import pytest
 
 from ncdtruss.element import (axial_force, element_forces, element_tangents, energy, geometry,
                               tangent_eq19)
-from ncdtruss.solver import Equilibrium
+from ncdtruss.topology import build
 
 
 def test_eq19_matches_paper_form(rng):
@@ -58,27 +58,27 @@ def test_assembled_jacobian_central_differences(disordered, rng, control):
     against central differences of the residual: relative error <= 1e-6."""
     sp, bonds = disordered
     x = sp.positions + 0.02 * rng.standard_normal(sp.positions.shape)
-    eq = Equilibrium(sp, bonds, x, sp.period0 * 1.01, control=control)
+    problem, solver = build(sp, bonds, x, sp.period0 * 1.01, control=control)
     try:
-        assert eq.dm.ldof >= 0, "the specimen has seam bonds, so L is an unknown"
+        assert problem.dm.ldof >= 0, "the specimen has seam bonds, so L is an unknown"
         sigma = -0.02
-        q = eq.pack(x, sp.period0 * 1.01)
-        J = eq.pattern.to_scipy(eq.jacobian_values(q, sigma)).toarray()
+        q = problem.pack(x, sp.period0 * 1.01)
+        J = problem.pattern.to_scipy(problem.jacobian_values(q, sigma)).toarray()
         h = 1e-6
         Jfd = np.empty_like(J)
-        for k in range(eq.ndof):
-            e = np.zeros(eq.ndof)
+        for k in range(problem.ndof):
+            e = np.zeros(problem.ndof)
             e[k] = h
-            Jfd[:, k] = (eq.residual(q + e, sigma) - eq.residual(q - e, sigma)) / (2 * h)
+            Jfd[:, k] = (problem.residual(q + e, sigma) - problem.residual(q - e, sigma)) / (2 * h)
         err = np.abs(J - Jfd).max() / np.abs(J).max()
         assert err <= 1e-6
         # the L column carries the load coupling -sigma/n_top on the top row's y
         if control == "stress":
-            col = J[eq.top_ydof, eq.dm.ldof]
-            Jnol = eq.pattern.to_scipy(eq.jacobian_values(q, sigma, frozen_load=True)).toarray()
-            assert np.allclose(col - Jnol[eq.top_ydof, eq.dm.ldof], -sigma / eq.ntop, rtol=1e-12)
+            col = J[problem.top_ydof, problem.dm.ldof]
+            Jnol = problem.pattern.to_scipy(problem.jacobian_values(q, sigma, frozen_load=True)).toarray()
+            assert np.allclose(col - Jnol[problem.top_ydof, problem.dm.ldof], -sigma / problem.ntop, rtol=1e-12)
             assert not np.allclose(J, J.T)        # the follower load F = sigma L is not conservative
         else:
             assert np.allclose(J, J.T, atol=1e-12)
     finally:
-        eq.destroy()
+        solver.destroy()

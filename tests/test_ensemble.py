@@ -2,10 +2,8 @@
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -15,7 +13,8 @@ from ncdtruss.studies.aggregate import aggregate, history_table, linfit
 from ncdtruss.studies.ensemble import run_ensemble, specimen_config
 from ncdtruss.studies.store import read_specimen, specimen_dir
 from ncdtruss.io.files import atomic_write
-from ncdtruss.runner import COLUMN_NAMES, make_specimen
+from ncdtruss.records import COLUMN_NAMES
+from ncdtruss.driver import make_specimen
 
 ARGS = ["--set", "specimen.nx=6", "--set", "specimen.ny=6", "--set", "load.increments=20",
         "--lambdas", "0.3,0.6", "--specimens", "3"]
@@ -120,35 +119,45 @@ def test_serial_jobs_and_mpi_give_identical_aggregates(tmp_path):
         assert np.array_equal(a["eps22"], b["eps22"])
 
 
+# The child of the kill test: `ncdtruss ensemble` that kills itself (SIGKILL, no clean-up)
+# right after the K-th specimen was written: the kill lands at a chosen point.
+KILL_CHILD = """
+import os, signal, sys
+import ncdtruss.studies.ensemble as ens
+
+K, done = int(sys.argv[1]), []
+run_specimen = ens.run_specimen
+def run_and_count(*a, **kw):
+    s = run_specimen(*a, **kw)
+    done.append(s)
+    if len(done) == K:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return s
+ens.run_specimen = run_and_count
+from ncdtruss.cli import main
+sys.exit(main(sys.argv[2:]))
+"""
+
+
 def test_killed_ensemble_resumes_to_the_same_aggregates(tmp_path):
     args = ["--set", "specimen.nx=8", "--set", "specimen.ny=8", "--lambdas", "0.5", "--specimens", "8"]
     cli = [sys.executable, "-m", "ncdtruss", "ensemble", "-q"] + args
     assert _run_cli(cli + ["-o", str(tmp_path / "ref")]).returncode == 0
     cut = tmp_path / "cut"
-    proc = subprocess.Popen(cli + ["-o", str(cut)])
+    p = subprocess.run([sys.executable, "-c", KILL_CHILD, "3", "ensemble", "-q", *args, "-o", str(cut)])
+    assert p.returncode == -9  # killed after the third specimen
     lam_dir = cut / "runs" / "lambda_0.500"
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < 60 and proc.poll() is None:
-        done = [d for d in (os.listdir(lam_dir) if lam_dir.exists() else [])
-                if (lam_dir / d / "summary.json").exists()]
-        if len(done) >= 2:
-            break
-        time.sleep(0.01)
-    if proc.poll() is not None:
-        pytest.skip("the ensemble finished before it could be killed")
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    finished = [d for d in os.listdir(lam_dir) if (lam_dir / d / "summary.json").exists()]
-    assert 2 <= len(finished) < 8
+    finished = sorted(d for d in os.listdir(lam_dir) if (lam_dir / d / "summary.json").exists())
+    assert finished == ["s000000", "s000001", "s000002"]
     p = _run_cli(cli + ["-o", str(cut)])
     assert p.returncode == 0, p.stderr
     assert _tables(str(cut)) == _tables(str(tmp_path / "ref"))
 
 
 def test_a_failing_specimen_is_recorded_and_the_ensemble_goes_on(tmp_path, monkeypatch):
-    import ncdtruss.runner as runner_mod
+    import ncdtruss.driver as run_mod
 
-    orig = runner_mod.Runner.run
+    orig = run_mod.Run.run
     calls = {"n": 0}
 
     def flaky(self):
@@ -157,7 +166,7 @@ def test_a_failing_specimen_is_recorded_and_the_ensemble_goes_on(tmp_path, monke
             raise MemoryError("simulated")
         return orig(self)
 
-    monkeypatch.setattr(runner_mod.Runner, "run", flaky)
+    monkeypatch.setattr(run_mod.Run, "run", flaky)
     t = run_ensemble(small_config(load__increments=10), [0.5], 3, str(tmp_path), progress=False, log=None)
     assert t["summary"]["n_failed"] == [1] and t["summary"]["n_completed"] == [2]
     s, rec = read_specimen(str(tmp_path), 0.5, 1)

@@ -3,7 +3,8 @@ summaries (tests/golden/cases.py lists them: every scheme, both controls, both r
 rules, runaways, a mechanism, rattlers, a strain-controlled run down the descent path,
 GAMG, two MPI ranks and a small ensemble). A refactoring changes no number: the text of
 every file must be equal, bit for bit (floats are written with repr), except for the
-cases in ``cases.TOLERANCE``, which say why."""
+cases in ``cases.TOLERANCE``, which say why, and on a machine without Debian's reference
+BLAS (the outputs were made with it; see runner.py), where 1e-12 is allowed."""
 import json
 import math
 import os
@@ -15,7 +16,7 @@ import pytest
 HERE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "golden")
 sys.path.insert(0, HERE)
 from cases import CASES, TOLERANCE  # noqa: E402
-from runner import outputs, run_case  # noqa: E402
+from runner import HAVE_REFERENCE_BLAS, outputs, run_case  # noqa: E402
 
 
 def _stored(name):
@@ -76,6 +77,9 @@ def test_golden_outputs_are_unchanged(tmp_path, name):
     got, want = outputs(name, str(tmp_path / "out")), _stored(name)
     assert sorted(got) == sorted(want)
     rtol = TOLERANCE.get(name, 0.0)
+    if not HAVE_REFERENCE_BLAS:
+        # made with Debian's reference BLAS; another BLAS (OpenBLAS) sums in another order
+        rtol = max(rtol, 1e-12)
     for rel in want:
         if rtol == 0.0:
             assert got[rel] == want[rel], f"{name}: {rel} differs from the golden output"

@@ -1,5 +1,4 @@
 """Whole runs: energy balance, the two controls, the schemes' convergence."""
-import math
 
 import numpy as np
 import pytest

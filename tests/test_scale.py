@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from ncdtruss import Config, run
+from ncdtruss import run
 from ncdtruss.assembly import Pattern
 from ncdtruss.bonds import VerletList, initial_bonds, interaction_radius, pairs_within
 from ncdtruss.config import load
-from ncdtruss.solver import Equilibrium
+from ncdtruss.topology import build
 from ncdtruss.specimen import generate
 
 
@@ -17,22 +17,22 @@ def _equilibrium(n, control, drop=0.1, seed=1, **kw):
     sp = generate(n, n + 2, 0.6, seed, min_distance=1e-3)
     b = initial_bonds(sp.positions, sp.period0, interaction_radius(1.1, 1, 1))
     b = b.take(np.random.default_rng(seed).random(len(b)) > drop)  # rattlers, floppy spots
-    return sp, Equilibrium(sp, b, sp.positions, sp.period0, control=control, **kw)
+    return sp, build(sp, b, sp.positions, sp.period0, control=control, **kw)
 
 
 @pytest.mark.parametrize("control", ["stress", "strain"])
 def test_graph_pattern_gives_the_matrix_of_the_entry_sort(control):
-    sp, eq = _equilibrium(12, control, linear="lu")
-    p = eq.pattern
+    sp, (problem, solver) = _equilibrium(12, control, linear="lu")
+    p = problem.pattern
     extra = None
-    if len(eq._load_rows):
-        extra = np.column_stack([eq._load_rows, np.full(len(eq._load_rows), eq.dm.ldof)])
-    ref = Pattern(p.edof, p.ndof, extra)
+    rows = problem.load_rows
+    if len(rows):
+        extra = np.column_stack([rows, np.full(len(rows), problem.dm.ldof)])
+    ref = Pattern(problem.edof, p.ndof, extra)
     rng = np.random.default_rng(3)
-    q = eq.pack(sp.positions, sp.period0) * (1 + 1e-3 * rng.standard_normal(eq.ndof))
-    eq.sigma = -0.01
-    ke_data = eq.jacobian_values(q)
-    d = ref.to_scipy(ref.values(*_kernels(eq, q))).toarray()
+    q = problem.pack(sp.positions, sp.period0) * (1 + 1e-3 * rng.standard_normal(problem.ndof))
+    ke_data = problem.jacobian_values(q, -0.01)
+    d = ref.to_scipy(ref.values(*problem.tangents(q, -0.01))).toarray()
     a = p.to_scipy(ke_data).toarray()
     assert np.array_equal(a, d)  # same sums in the same order: bit-equal
     # every structural entry of the reference is in the graph pattern, which adds only
@@ -40,19 +40,9 @@ def test_graph_pattern_gives_the_matrix_of_the_entry_sort(control):
     rows = np.repeat(np.arange(p.ndof), np.diff(p.indptr))
     keys = rows * p.ndof + p.cols
     assert np.isin(ref.rows * ref.ndof + ref.cols, keys).all()
-    assert p.nnz - ref.nnz <= 4 * len(eq._load_rows)
+    assert p.nnz - ref.nnz <= 4 * len(rows)
     assert np.all(np.diff(p.cols)[np.diff(rows) == 0] > 0)  # sorted, unique columns per row
     assert np.array_equal(p.to_scipy(np.ones(p.nnz)).diagonal(), np.ones(p.ndof))  # diagonal present
-
-
-def _kernels(eq, q):
-    from ncdtruss.element import element_tangents
-
-    x, period = eq.unpack(q)
-    d, n, f = eq._bond_state(x, period)
-    ke = element_tangents(n, d, eq.bd0, f, eq.bs, eq.c0)
-    extra = np.full(len(eq._load_rows), -eq.sigma / eq.ntop) if len(eq._load_rows) else None
-    return ke, extra
 
 
 @settings(max_examples=25, deadline=None, derandomize=True)
@@ -103,44 +93,44 @@ def test_failed_krylov_solve_falls_back_to_mumps():
     opts = get_petsc().Options()
     opts["ncd_ksp_max_it"] = 1  # GAMG cannot converge in one iteration: every Newton solve fails
     try:
-        sp, eq = _equilibrium(10, "stress", drop=0.0, linear="gamg")
-        q0 = eq.pack(sp.positions, sp.period0)
-        q, ok, reason, its = eq.solve(q0, -0.005)
-        assert eq.fell_back and ok and reason > 0
-        assert np.abs(eq.residual(q)).max() < 1e-10
-        _, lu = _equilibrium(10, "stress", drop=0.0, linear="lu")
+        sp, (problem, solver) = _equilibrium(10, "stress", drop=0.0, linear="gamg")
+        q0 = problem.pack(sp.positions, sp.period0)
+        q, ok, reason, its = solver.solve(q0, -0.005)
+        assert solver.fell_back and ok and reason > 0
+        assert np.abs(problem.residual(q, -0.005)).max() < 1e-10
+        _, (_, lu) = _equilibrium(10, "stress", drop=0.0, linear="lu")
         q_lu, ok_lu, _, _ = lu.solve(q0, -0.005)
         assert ok_lu and np.abs(q - q_lu).max() < 1e-10
-        eq.destroy()
+        solver.destroy()
         lu.destroy()
     finally:
         opts.delValue("ncd_ksp_max_it")
 
 
 def test_near_null_space_is_orthonormal_rigid_motion():
-    sp, eq = _equilibrium(8, "stress", drop=0.0, linear="gamg")
-    assert eq.dm.ldof >= 0  # the period gets its own field: the modes live on the particles
-    vecs = np.array([v.getArray() for v in eq._nns_vecs])
-    assert vecs.shape == (3, eq.nfree)
+    sp, (problem, solver) = _equilibrium(8, "stress", drop=0.0, linear="gamg")
+    assert problem.dm.ldof >= 0  # the period gets its own field: the modes live on the particles
+    vecs = solver.near_null_space_vectors()
+    assert vecs.shape == (3, problem.nfree)
     assert np.allclose(vecs @ vecs.T, np.eye(3), atol=1e-12)
     # they span the rigid motions of the free coordinates: translations and the rotation
     x = sp.positions - sp.positions.mean(axis=0)
     rigid = np.zeros((3, 2 * sp.n))
     rigid[0, 0::2], rigid[1, 1::2] = 1.0, 1.0
     rigid[2, 0::2], rigid[2, 1::2] = -x[:, 1], x[:, 0]
-    rigid = rigid[:, eq.dm.free_flat]
+    rigid = rigid[:, problem.dm.free_flat]
     residual = rigid - (rigid @ vecs.T) @ vecs
     assert np.abs(residual).max() < 1e-10 * np.abs(rigid).max()
-    eq.destroy()
+    solver.destroy()
 
 
 def test_auto_picks_direct_small_and_gamg_large():
-    sp, eq = _equilibrium(8, "stress", linear="auto")
-    assert eq.linear_kind() == "lu"
-    eq.destroy()
-    sp, eq = _equilibrium(8, "stress", linear="auto", direct_max_dofs=10)
-    assert eq.linear_kind() == "gamg"
-    eq.destroy()
+    sp, (problem, solver) = _equilibrium(8, "stress", linear="auto")
+    assert solver.kind == "lu"
+    solver.destroy()
+    sp, (problem, solver) = _equilibrium(8, "stress", linear="auto", direct_max_dofs=10)
+    assert solver.kind == "gamg"
+    solver.destroy()
 
 
 def _log_counts(tmp_path, sets):

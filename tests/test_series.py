@@ -27,15 +27,15 @@ def config(increments=20):
 
 
 class Spy:
-    """Keeps what the runner shows each observer: the number of seam bonds per state."""
+    """Keeps what the run shows each observer: the number of seam bonds per state."""
 
     def __init__(self):
         self.seam = []
         self.c0 = None
 
-    def on_state(self, runner, row):
-        self.seam.append(int((runner.bonds.shift != 0).sum()))
-        self.c0 = runner.c0
+    def on_state(self, run, row):
+        self.seam.append(int((run.state.bonds.shift != 0).sum()))
+        self.c0 = run.c0
 
 
 class Interrupt:
@@ -45,7 +45,7 @@ class Interrupt:
     def __init__(self, at, outdir, writer):
         self.at, self.outdir, self.writer = at, outdir, writer
 
-    def on_state(self, runner, row):
+    def on_state(self, run, row):
         if os.path.exists(os.path.join(self.outdir, "network.pvd")):
             root = ET.parse(os.path.join(self.outdir, "network.pvd")).getroot()
             assert len(list(root.iter("DataSet"))) == len(self.writer.written)
@@ -265,10 +265,10 @@ class Recorder:
     def __init__(self):
         self.states = []
 
-    def on_state(self, runner, row):
-        self.states.append(dict(x=runner.x.copy(), period=runner.period, bonds=runner.bonds.copy(), row=dict(row),
-                                detached_since=list(runner.detached_since),
-                                attached_since=list(runner.attached_since)))
+    def on_state(self, run, row):
+        st = run.state
+        self.states.append(dict(x=st.x.copy(), period=st.period, bonds=st.bonds.copy(), row=dict(row),
+                                detached_since=list(st.detached_since), attached_since=list(st.attached_since)))
 
 
 def replay(writer, res, recorded, states, close=True):
@@ -276,8 +276,9 @@ def replay(writer, res, recorded, states, close=True):
 
     for k in states:
         st = recorded[k]
-        fake = SimpleNamespace(specimen=res.specimen, c0=1.0, x=st["x"], period=st["period"], bonds=st["bonds"],
-                               detached_since=st["detached_since"], attached_since=st["attached_since"])
+        state = SimpleNamespace(x=st["x"], period=st["period"], bonds=st["bonds"],
+                                detached_since=st["detached_since"], attached_since=st["attached_since"])
+        fake = SimpleNamespace(specimen=res.specimen, c0=1.0, state=state)
         writer.on_state(fake, st["row"])
     if close:
         writer.close(fake)

@@ -7,7 +7,8 @@ from scipy.optimize import brentq
 
 from ncdtruss import generate, initial_bonds, interaction_radius
 from ncdtruss.bonds import Bonds
-from ncdtruss.solver import Equilibrium, initial_moduli
+from ncdtruss.moduli import initial_moduli
+from ncdtruss.topology import build
 from ncdtruss.specimen import Specimen
 
 
@@ -38,18 +39,18 @@ def test_lattice_moduli_limit():
 def test_newton_converges_quadratically():
     sp = generate(10, 10, 0.6, seed=7)
     bonds = initial_bonds(sp.positions, sp.period0, interaction_radius(1.1, 1, 1))
-    eq = Equilibrium(sp, bonds, sp.positions, sp.period0)
+    problem, solver = build(sp, bonds, sp.positions, sp.period0)
     try:
-        q, ok, reason, its = eq.solve(eq.pack(sp.positions, sp.period0), -0.04, history=True)
+        q, ok, reason, its = solver.solve(problem.pack(sp.positions, sp.period0), -0.04, history=True)
         assert ok
-        r = eq.history
+        r = solver.history
         r = r[r > 1e-12]          # above the round-off floor
         assert len(r) >= 4
         # log r_{k+1} = p log r_k + c : p = 2 for Newton with an exact tangent
         p = np.polyfit(np.log(r[1:-1]), np.log(r[2:]), 1)[0]
         assert 1.8 <= p <= 2.3, p
     finally:
-        eq.destroy()
+        solver.destroy()
 
 
 def three_particle(xs, cells, ny=2):
@@ -62,18 +63,18 @@ def test_single_bar_large_rotation():
     sp = Specimen(np.array([[0.0, 0.0], [0.6, 0.8]]), np.array([[0, 0], [0, 1]]), nx=1, ny=2, ax=1.0, ay=1.0)
     bonds = Bonds([0], [1], [0], [1.0])
     x = sp.positions.copy()
-    eq = Equilibrium(sp, bonds, x, 100.0, control="strain")
+    problem, solver = build(sp, bonds, x, 100.0, control="strain")
     try:
         for y in np.linspace(0.8, -0.8, 33):
-            eq.set_prescribed(np.array([3]), np.array([y]))
-            q, ok, _, _ = eq.solve(eq.pack(x, 100.0))
+            problem.set_prescribed(np.array([3]), np.array([y]))
+            q, ok, _, _ = solver.solve(problem.pack(x, 100.0))
             assert ok
-            x, _ = eq.unpack(q)
+            x, _ = problem.unpack(q)
             assert x[1, 0] == pytest.approx(math.sqrt(1 - y * y), rel=1e-10)
-            forces, _ = eq.particle_forces(x, 100.0)
+            forces, _ = problem.particle_forces(x, 100.0)
             assert np.abs(forces).max() < 1e-10
     finally:
-        eq.destroy()
+        solver.destroy()
 
 
 def von_mises_closed_form(yc, a=1.0, h=0.5):
@@ -103,25 +104,25 @@ def test_von_mises_truss_snap_through_under_strain_control():
     """Displacement control follows the whole snap-through (apex from +h to -h)."""
     sp, bonds = von_mises()
     x = sp.positions.copy()
-    eq = Equilibrium(sp, bonds, x, 100.0, control="strain")
+    problem, solver = build(sp, bonds, x, 100.0, control="strain")
     try:
         loads = []
         for yc in np.linspace(0.5, -0.5, 41)[1:]:
-            eq.set_prescribed(np.array([5]), np.array([yc]))
-            q, ok, _, _ = eq.solve(eq.pack(x, 100.0))
+            problem.set_prescribed(np.array([5]), np.array([yc]))
+            q, ok, _, _ = solver.solve(problem.pack(x, 100.0))
             assert ok
-            x, _ = eq.unpack(q)
+            x, _ = problem.unpack(q)
             w, P = von_mises_closed_form(yc)
             assert x[1, 0] == pytest.approx(2 * w, rel=1e-9)
             assert x[2, 0] == pytest.approx(w, rel=1e-9)
-            forces, _ = eq.particle_forces(x, 100.0)
+            forces, _ = problem.particle_forces(x, 100.0)
             assert forces[2, 1] == pytest.approx(P, rel=1e-8, abs=1e-12)
             loads.append(P)
         loads = np.array(loads)
         # the load-deflection curve has a limit point and passes zero at yc = 0
         assert loads.min() < loads[0] and loads[-1] > 0
     finally:
-        eq.destroy()
+        solver.destroy()
 
 
 def test_von_mises_truss_under_stress_control():
@@ -129,14 +130,14 @@ def test_von_mises_truss_under_stress_control():
     sp, bonds = von_mises()
     x = sp.positions.copy()
     L = 100.0
-    eq = Equilibrium(sp, bonds, x, L, control="stress")
+    problem, solver = build(sp, bonds, x, L, control="stress")
     try:
         for yc in np.linspace(0.48, 0.35, 6):
             w, P = von_mises_closed_form(yc)
-            q, ok, _, _ = eq.solve(eq.pack(x, L), sigma=P / L)   # F = sigma L on one top particle
+            q, ok, _, _ = solver.solve(problem.pack(x, L), sigma=P / L)   # F = sigma L on one top particle
             assert ok
-            x, _ = eq.unpack(q)
+            x, _ = problem.unpack(q)
             assert x[2, 1] == pytest.approx(yc, rel=1e-9)
             assert x[1, 0] == pytest.approx(2 * w, rel=1e-9)
     finally:
-        eq.destroy()
+        solver.destroy()

@@ -4,10 +4,9 @@ import pytest
 
 from conftest import small_config
 from ncdtruss import Config, generate, initial_bonds, interaction_radius, run
-from ncdtruss.bonds import Bonds
-from ncdtruss.dofs import build_dofmap
 from ncdtruss.errors import InputError
-from ncdtruss.solver import Equilibrium
+from ncdtruss.problem import TrussProblem
+from ncdtruss.topology import build
 from ncdtruss.specimen import Specimen, close_pairs, read_positions
 
 
@@ -24,29 +23,29 @@ def _without(bonds, particles, keep=()):
     return bonds.take(mask)
 
 
-def _dense_tangent(eq, x, period, sigma=0.0):
-    q = eq.pack(x, period)
-    return eq.pattern.to_scipy(eq.jacobian_values(q, sigma)).toarray()
+def _dense_tangent(problem, x, period, sigma=0.0):
+    q = problem.pack(x, period)
+    return problem.pattern.to_scipy(problem.jacobian_values(q, sigma)).toarray()
 
 
 def _check_pruned(sp, bonds, expect_out, control="stress", load=-0.002):
-    eq = Equilibrium(sp, bonds, sp.positions, sp.period0, control)
+    problem, solver = build(sp, bonds, sp.positions, sp.period0, control)
     try:
-        out = np.flatnonzero(~eq.dm.active)
+        out = np.flatnonzero(~problem.dm.active)
         assert set(expect_out) <= set(out)
-        K = _dense_tangent(eq, sp.positions, sp.period0)
+        K = _dense_tangent(problem, sp.positions, sp.period0)
         # the matrix handed to PETSc is symmetric positive definite at zero load
         w = np.linalg.eigvalsh(0.5 * (K + K.T))
         assert w.min() > 1e-6 * w.max()
-        q, ok, _, _ = eq.solve(eq.pack(sp.positions, sp.period0), load)
+        q, ok, _, _ = solver.solve(problem.pack(sp.positions, sp.period0), load)
         assert ok
-        x, _ = eq.unpack(q)
+        x, _ = problem.unpack(q)
         # pruned particles keep their positions
         assert np.array_equal(x[expect_out], sp.positions[expect_out])
-        assert np.abs(x[eq.dm.active] - sp.positions[eq.dm.active]).max() > 0  # the rest moved
-        return eq.dm
+        assert np.abs(x[problem.dm.active] - sp.positions[problem.dm.active]).max() > 0  # the rest moved
+        return problem.dm
     finally:
-        eq.destroy()
+        solver.destroy()
 
 
 def test_particle_with_one_bond_is_a_rattler():
@@ -93,17 +92,17 @@ def test_no_load_path_is_a_mechanism():
 
 def test_non_finite_state_stops_the_specimen_with_a_reason(monkeypatch):
     calls = {"n": 0}
-    orig = Equilibrium.residual
+    orig = TrussProblem.residual_rows
 
-    def poisoned(self, q, sigma=None):
+    def poisoned(self, x, period, sigma):
         calls["n"] += 1
-        r = orig(self, q, sigma)
+        r = orig(self, x, period, sigma)
         if calls["n"] > 40:
             r = r.copy()
             r[0] = np.nan
         return r
 
-    monkeypatch.setattr(Equilibrium, "residual", poisoned)
+    monkeypatch.setattr(TrussProblem, "residual_rows", poisoned)
     res = run(small_config(load__increments=20))
     assert res.outcome == "solver_failure"
     assert "non-finite" in res.summary["reason"]
@@ -120,8 +119,8 @@ def test_nan_specimen_never_reaches_ensemble_means(tmp_path, monkeypatch):
     bd = _base_dict(base)
     for k in range(2):
         run_specimen(bd, 0.5, k, str(tmp_path))
-    orig = Equilibrium.residual
-    monkeypatch.setattr(Equilibrium, "residual", lambda self, q, sigma=None: orig(self, q, sigma) * np.nan)
+    orig = TrussProblem.residual_rows
+    monkeypatch.setattr(TrussProblem, "residual_rows", lambda self, x, period, sigma: orig(self, x, period, sigma) * np.nan)
     s = run_specimen(bd, 0.5, 2, str(tmp_path))
     assert s["outcome"] == "solver_failure"
     t = aggregate(str(tmp_path), [0.5], 3)

@@ -66,9 +66,9 @@ def add_parser(sub):
     return r
 
 
-def main(args, petsc_args):
+def _config(args):
+    """The run's configuration from CONFIG, --set and the shortcut options."""
     from .. import config as config_mod
-    from .._petsc import init_petsc
 
     if args.restart:
         if args.config or args.overrides:
@@ -77,67 +77,85 @@ def main(args, petsc_args):
         if not os.path.exists(args.config):
             raise InputError(f"--restart {args.restart}: no config.toml there (not a run directory)")
         args.output = args.output or args.restart
-
     overrides = list(args.overrides)
-    if args.write is not None:
-        overrides.append(f"output.write={args.write}")
-    if args.every is not None:
-        overrides.append(f"output.every={args.every}")
+    for opt, key in (("write", "output.write"), ("every", "output.every"),
+                     ("checkpoint_every", "output.checkpoint_every")):
+        if getattr(args, opt) is not None:
+            overrides.append(f"{key}={getattr(args, opt)}")
     if args.topology_changes:
         overrides.append("output.topology_changes=true")
-    if args.checkpoint_every is not None:
-        overrides.append(f"output.checkpoint_every={args.checkpoint_every}")
     cfg = config_mod.load(args.config, overrides)
-    outdir = args.output or cfg.output.dir
-    cfg.output.dir = outdir
-    init_petsc(petsc_args)
-    from ..io.checkpoint import RunWriter, restore
-    from ..io.files import write_records
-    from ..runner import Runner
+    cfg.output.dir = args.output or cfg.output.dir
+    return cfg
+
+
+class ProgressBar:
+    """Run observer: a rich progress bar of the increments (on a terminal only)."""
+
+    def __init__(self):
+        from rich.progress import Progress
+
+        self.bar = Progress(transient=True)
+        self.task = self.bar.add_task("increments", total=None)
+
+    def start(self, run):
+        self.bar.start()
+
+    def on_increment(self, run, done, total):
+        self.bar.update(self.task, completed=done, total=total)
+
+    def close(self, run):
+        self.bar.stop()
+
+
+def make_observers(cfg, args) -> list:
+    """What watches a run of the command line: the run writer (records, checkpoints), the
+    time series if asked for, and a progress bar on a terminal."""
+    from ..io.checkpoint import RunWriter
     from ..io.series import observers_for
+
+    out = cfg.output
+    observers = [RunWriter(out.dir, cfg, out.checkpoint_every, out.flush_seconds)] + observers_for(cfg, out.dir)
+    if not args.quiet and not args.no_progress and sys.stderr.isatty():
+        observers.append(ProgressBar())
+    return observers
+
+
+def main(args, petsc_args):
+    from .._petsc import init_petsc
+
+    cfg = _config(args)
+    outdir = cfg.output.dir
+    PETSc = init_petsc(petsc_args)
+    from ..io.checkpoint import CHECKPOINT, restore
+    from ..io.files import write_records
+    from ..outcomes import INTERRUPTED
+    from ..driver import Run
 
     # under mpiexec the specimen is distributed over the processes (ncdtruss.distributed);
     # rank 0 alone writes files and prints
-    PETSc = init_petsc(None)
     world = PETSc.COMM_WORLD
     comm = world if world.getSize() > 1 else None
     root = world.getRank() == 0
-    writer = RunWriter(outdir, cfg, cfg.output.checkpoint_every, cfg.output.flush_seconds)
-    hooks = [writer] if root else []
-    observers = observers_for(cfg, outdir) if root else []
-    if args.restart:
-        runner = restore(args.restart, observers=observers, hooks=hooks, comm=comm)
-    else:
-        runner = Runner(cfg, observers=observers, hooks=hooks, comm=comm)
-    if root:
-        writer.start(runner)
-    progress = None
-    bar = None
-    if root and not args.quiet and not args.no_progress and sys.stderr.isatty():
-        from rich.progress import Progress
-
-        bar = Progress(transient=True)
-        bar.start()
-        task = bar.add_task("increments", total=None)
-
-        def progress(done, total):
-            bar.update(task, completed=done, total=total)
-    runner.progress = progress
+    observers = make_observers(cfg, args) if root else []
+    run = restore(args.restart, observers, comm=comm) if args.restart else Run(cfg, observers=observers, comm=comm)
     t0 = time.perf_counter()
     try:
-        result = runner.run()
-    finally:
-        if bar is not None:
-            bar.stop()
+        result = run.run()
+    except Exception:
+        if root:  # a bug: keep what was computed, then show the traceback
+            write_records(run.result(time.perf_counter() - t0), outdir)
+            print(f"ncdtruss: internal error; the records up to state {len(run.state.records) - 1} are in "
+                  f"{outdir}", file=sys.stderr)
+        raise
     if root:
         write_records(result, outdir)  # config.toml and positions.csv: written at the start
-        cp = os.path.join(outdir, "checkpoint.npz")
-        if result.outcome != "interrupted" and os.path.exists(cp):
+        cp = os.path.join(outdir, CHECKPOINT)
+        if result.outcome != INTERRUPTED and os.path.exists(cp):
             os.unlink(cp)  # the run is over: its records are complete
         if not args.quiet:
             print(format_summary(result.summary, outdir, time.perf_counter() - t0))
     return exit_status(result.outcome)
-
 
 
 def format_summary(s, outdir, wall):

@@ -1,22 +1,22 @@
 """Checkpoint and restart of one run, and the periodic flushing of its records.
 
 A checkpoint (``checkpoint.npz`` in the run directory) is taken between two load
-increments and holds everything the rest of the run depends on: the positions and the
-period, the bond set (with rest lengths and birth states), the re-attach block list, the
-records and the event log so far, the cumulative counters and work, the position in the
-load history, and the positions at which the current equilibrium's DOF map was built
-(the rigidity of a particle depends on them). A restarted run therefore repeats the
-uninterrupted run's arithmetic exactly: its records are equal bit for bit.
+increments and holds the run's :class:`~ncdtruss.state.RunState` whole (every field of
+the dataclass: positions, period, bonds with rest lengths and birth states, the
+re-attach block list, the records and the event log so far, the counters, the position
+in the load history, and where the live topology's DOF map was built) plus the specimen.
+A restarted run therefore repeats the uninterrupted run's arithmetic exactly: its
+records are equal bit for bit.
 
-:class:`RunWriter` is the hook that the CLI attaches to a run: it writes the run's
-configuration and positions at the start, rewrites records.csv / events.csv /
-summary.json atomically every ``output.flush_seconds`` of wall time and at every
-checkpoint, so a run killed at any moment leaves valid records up to a recent state.
+:class:`RunWriter` is the observer that the CLI attaches to a run: it writes the run's
+configuration and positions at the start, and records.csv / events.csv / summary.json
+atomically every ``output.flush_seconds`` of wall time and at every checkpoint, so a
+run killed at any moment leaves valid records up to a recent state.
 """
 from __future__ import annotations
 
+import dataclasses
 import io as _io
-import json
 import os
 import time
 
@@ -24,66 +24,80 @@ import numpy as np
 
 from ..bonds import Bonds
 from ..errors import InputError
-from ..runner import COLUMN_NAMES, Runner
+from ..records import COLUMN_NAMES, EVENT_COLUMNS, records_arrays
 from ..specimen import Specimen
+from ..state import RunState
 
 CHECKPOINT = "checkpoint.npz"
-FORMAT = 1
+FORMAT = 2
 _BOND_FIELDS = ("i", "j", "shift", "d0", "born")
-_SCALARS = ("period", "load", "n_det", "n_att", "e_det", "work", "newton_total", "_its", "avalanche",
-            "_new_avalanche", "_elastic_since_record", "_rung", "linear_fallbacks")
+_BOND_LISTS = ("detached_since", "attached_since")   # lists of Bonds, saved concatenated
 
 
-def _bonds_arrays(prefix, b: Bonds, out):
-    for f in _BOND_FIELDS:
-        out[f"{prefix}_{f}"] = getattr(b, f)
-
-
-def _bonds_from(prefix, z) -> Bonds:
-    return Bonds(*(z[f"{prefix}_{f}"] for f in _BOND_FIELDS))
-
-
-def _concat_bonds(lst):
-    if not lst:
-        return Bonds(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
-    out = lst[0]
-    for b in lst[1:]:
+def _concat_bonds(lst) -> Bonds:
+    e = np.zeros(0, np.int64)
+    out = Bonds(e, e, e, np.zeros(0))
+    for b in lst:
         out = out.concat(b)
     return out
 
 
-def save(runner: Runner, path: str) -> None:
-    """Write ``runner``'s state to ``path`` (an .npz), atomically."""
+def state_arrays(st: RunState) -> dict:
+    """Every field of ``st`` as named numpy arrays (an .npz's contents)."""
+    out = {}
+    for f in dataclasses.fields(st):
+        v = getattr(st, f.name)
+        if f.name == "records":
+            rec = records_arrays(v)
+            out.update({f"records.{c}": rec[c] for c in COLUMN_NAMES})
+        elif f.name == "events":
+            for k, col in enumerate(zip(*v)):
+                out[f"events.{EVENT_COLUMNS[k]}"] = np.concatenate(col)
+        elif f.name in _BOND_LISTS or isinstance(v, Bonds):
+            b = _concat_bonds(v) if f.name in _BOND_LISTS else v
+            out.update({f"{f.name}.{k}": getattr(b, k) for k in _BOND_FIELDS})
+        elif v is not None:
+            out[f.name] = np.asarray(v)
+    return out
+
+
+def state_from_arrays(z: dict) -> RunState:
+    """The inverse of :func:`state_arrays`."""
+    kw = {}
+    for f in dataclasses.fields(RunState):
+        name = f.name
+        if name == "records":
+            n = len(z["records.state"])
+            kw[name] = [{c: z[f"records.{c}"][k].item() for c in COLUMN_NAMES} for k in range(n)]
+        elif name == "events":
+            kw[name] = [tuple(z[f"events.{c}"] for c in EVENT_COLUMNS)] if "events.state" in z else []
+        elif name in _BOND_LISTS or name == "bonds":
+            b = Bonds(*(z[f"{name}.{k}"] for k in _BOND_FIELDS))
+            kw[name] = b if name == "bonds" else ([b] if len(b) else [])
+        elif name in z:
+            a = z[name]
+            kw[name] = a.copy() if a.ndim and name in ("x", "blocked", "topology_x") else \
+                tuple(a.tolist()) if a.ndim else a.item()
+    return RunState(**kw)
+
+
+def save(run, path: str) -> None:
+    """Write ``run``'s state and specimen to ``path`` (an .npz), atomically."""
     from .files import atomic_write_bytes
 
-    r = runner
-    out = {"format": np.array(FORMAT), "x": r.x, "blocked": r.blocked,
-           "positions0": r.specimen.positions, "cells": r.specimen.cell,
-           "position": np.array(r.position, np.int64),
-           "last_detached": np.array(bool(r._last_detached)),
-           "moduli": np.array(r.moduli, float)}
-    for k in _SCALARS:
-        out[k] = np.array(getattr(r, k))
-    _bonds_arrays("bonds", r.bonds, out)
-    _bonds_arrays("since_det", _concat_bonds(r.detached_since), out)
-    _bonds_arrays("since_att", _concat_bonds(r.attached_since), out)
-    if r.eq is not None:
-        out["eq_x"], out["eq_period"] = r._eq_built[0], np.array(r._eq_built[1])
-    rec = r.partial_result()
-    for c in COLUMN_NAMES:
-        out[f"rec_{c}"] = rec.records[c]
-    for k, col in (enumerate(zip(*r.events)) if r.events else []):
-        out[f"ev_{k}"] = np.concatenate(col)
-    out["n_event_cols"] = np.array(len(r.events[0]) if r.events else 0)
-    out["rungs"] = np.array(json.dumps(r.rungs))
+    out = {"format": np.array(FORMAT), "specimen.positions": run.specimen.positions,
+           "specimen.cell": run.specimen.cell}
+    out.update(state_arrays(run.state))
     buf = _io.BytesIO()
     np.savez(buf, **out)
     atomic_write_bytes(path, buf.getvalue())
 
 
-def restore(run_dir: str, progress=None, observers=(), hooks=(), comm=None) -> Runner:
-    """A Runner positioned at the checkpoint of ``run_dir`` (with its config.toml)."""
+def restore(run_dir: str, observers=(), comm=None):
+    """A :class:`~ncdtruss.driver.Run` positioned at the checkpoint of ``run_dir`` (with its
+    config.toml)."""
     from ..config import load
+    from ..driver import Run
 
     cpath = os.path.join(run_dir, CHECKPOINT)
     if not os.path.exists(cpath):
@@ -94,42 +108,17 @@ def restore(run_dir: str, progress=None, observers=(), hooks=(), comm=None) -> R
     except (OSError, ValueError) as e:
         raise InputError(f"{cpath}: not a readable checkpoint ({e})") from None
     if int(z.get("format", -1)) != FORMAT:
-        raise InputError(f"{cpath}: checkpoint format {z.get('format')} is not {FORMAT}")
-    sp = Specimen(z["positions0"], z["cells"], cfg.specimen.nx, cfg.specimen.ny, cfg.specimen.ax,
-                  cfg.specimen.ay)
+        raise InputError(f"{cpath}: checkpoint format {z.get('format')} is not {FORMAT} (written by another "
+                         "version of ncdtruss); run from the start")
+    s = cfg.specimen
+    sp = Specimen(z["specimen.positions"], z["specimen.cell"], s.nx, s.ny, s.ax, s.ay)
     if len(sp.positions) != sp.nx * sp.ny:
-        raise InputError(f"{cpath}: {len(sp.positions)} particles do not fit the config's "
-                         f"{sp.nx} x {sp.ny} cells")
-    r = Runner(cfg, sp, progress, observers, hooks, comm=comm)
-    r.x = z["x"].copy()
-    r.blocked = z["blocked"]
-    r.position = tuple(int(v) for v in z["position"])
-    r._last_detached = bool(z["last_detached"])
-    r.moduli = tuple(float(v) for v in z["moduli"])
-    for k in _SCALARS:
-        if k in z:  # (linear_fallbacks: absent from checkpoints written before it existed)
-            setattr(r, k, z[k].item())
-    r.bonds = _bonds_from("bonds", z)
-    d, a = _bonds_from("since_det", z), _bonds_from("since_att", z)
-    r.detached_since = [d] if len(d) else []
-    r.attached_since = [a] if len(a) else []
-    r.rungs = json.loads(str(z["rungs"]))
-    nrows = len(z["rec_state"])
-    r.rows = [{c: z[f"rec_{c}"][k].item() for c in COLUMN_NAMES} for k in range(nrows)]
-    if int(z["n_event_cols"]):
-        r.events = [tuple(z[f"ev_{k}"] for k in range(int(z["n_event_cols"])))]
-    if "eq_x" in z:  # rebuild the equilibrium at the positions it was built at
-        x_now, p_now = r.x, r.period
-        r.x, r.period = z["eq_x"].copy(), float(z["eq_period"])
-        r.equilibrium()
-        r.x, r.period = x_now, p_now
-        if r.control == "strain":
-            r.eq.set_prescribed(r._top_flat, r.x[sp.top, 1])
-    return r
+        raise InputError(f"{cpath}: {len(sp.positions)} particles do not fit the config's {sp.nx} x {sp.ny} cells")
+    return Run(cfg, sp, observers, comm=comm, state=state_from_arrays(z))
 
 
 class RunWriter:
-    """Hook writing a run's files while it runs (see the module docstring)."""
+    """Observer writing a run's files while it runs (see the module docstring)."""
 
     def __init__(self, outdir: str, cfg, checkpoint_every: int = 0, flush_seconds: float = 30.0):
         self.outdir = outdir
@@ -138,22 +127,23 @@ class RunWriter:
         self.flush_seconds = float(flush_seconds)
         self._last = time.monotonic()
 
-    def start(self, runner: Runner) -> None:
-        from .files import atomic_write, positions_csv
+    def start(self, run) -> None:
+        from .files import atomic_write, positions_csv, remove_stale_temporaries
 
         os.makedirs(self.outdir, exist_ok=True)
+        remove_stale_temporaries(self.outdir)  # left by a process killed inside a write
         atomic_write(os.path.join(self.outdir, "config.toml"), self.cfg.to_toml())
-        atomic_write(os.path.join(self.outdir, "positions.csv"), positions_csv(runner.specimen.positions))
+        atomic_write(os.path.join(self.outdir, "positions.csv"), positions_csv(run.specimen.positions))
 
-    def __call__(self, runner: Runner, done: int, total: int) -> None:
+    def on_increment(self, run, done: int, total: int) -> None:
         cp = self.every > 0 and done % self.every == 0 and done < total
         if cp:
-            save(runner, os.path.join(self.outdir, CHECKPOINT))
+            save(run, os.path.join(self.outdir, CHECKPOINT))
         if cp or (self.flush_seconds > 0 and time.monotonic() - self._last >= self.flush_seconds):
-            self.flush(runner)
+            self.flush(run)
 
-    def flush(self, runner: Runner) -> None:
+    def flush(self, run) -> None:
         from .files import write_records
 
-        write_records(runner.partial_result(), self.outdir)
+        write_records(run.result(), self.outdir)
         self._last = time.monotonic()

@@ -22,7 +22,7 @@ import tempfile
 
 import numpy as np
 
-from ..runner import COLUMNS, EVENT_COLUMNS, Result
+from ..records import COLUMNS, EVENT_COLUMNS, Result
 
 
 _UMASK = os.umask(0)
@@ -35,9 +35,12 @@ def atomic_write(path: str, text: str) -> None:
 
 
 def atomic_write_bytes(path: str, data: bytes) -> None:
+    """Write ``data`` to a temporary file next to ``path``, fsync it, rename it over
+    ``path``; temporaries of ``path`` left by a process killed inside a write are removed."""
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=d, prefix="." + os.path.basename(path) + ".", suffix=".tmp")
+    prefix = "." + os.path.basename(path) + "."
+    fd, tmp = tempfile.mkstemp(dir=d, prefix=prefix, suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
@@ -49,6 +52,25 @@ def atomic_write_bytes(path: str, data: bytes) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+    remove_stale_temporaries(d, prefix)
+
+
+def remove_stale_temporaries(directory: str, prefix: str = ".") -> list:
+    """Remove the temporaries of atomic writes (``.NAME.XXXX.tmp``) in ``directory`` whose
+    name starts with ``prefix``: what a process killed inside a write leaves. Returns them."""
+    gone = []
+    try:
+        names = os.listdir(directory)
+    except FileNotFoundError:
+        return gone
+    for name in names:
+        if name.startswith(prefix) and name.endswith(".tmp") and name.count(".") >= 3:
+            try:
+                os.unlink(os.path.join(directory, name))
+                gone.append(name)
+            except FileNotFoundError:
+                pass
+    return gone
 
 
 def records_csv(records: dict) -> str:

@@ -88,7 +88,7 @@ def network_frame(x, period, bonds, x0, bottom, top, c0=1.0, fields=SERIES_FIELD
     bottom, top  : index arrays of the boundary rows
     fields       : which optional fields to compute (names from ``config.SERIES_FIELDS``)
     attached_keys: int64 pair keys of the bonds attached since the previous written state
-    row          : the runner's record of the state (field data); None for none
+    row          : the run's record of the state (field data); None for none
     """
     n = len(x)
     b = len(bonds)
@@ -313,7 +313,7 @@ class XdmfSeries:
 # -- the observer ------------------------------------------------------------------------------
 
 class SeriesWriter:
-    """Runner observer that writes the states as a time series (see the module docstring).
+    """Run observer that writes the states as a time series (see the module docstring).
 
     formats          : subset of ("vtu", "xdmf")
     every            : write every k-th state (by state index); the first and the last
@@ -346,30 +346,31 @@ class SeriesWriter:
         self._attached = []        # keys of bonds attached since the previous written state
         self._prev_state = None
 
-    def on_state(self, runner, row):
+    def on_state(self, run, row):
+        st = run.state
         state = int(row["state"])
-        n = runner.specimen.n
+        n = run.specimen.n
         if "attached" in self.fields:
-            self._attached.extend(b.keys(n) for b in runner.attached_since)
-        changed = bool(runner.detached_since or runner.attached_since)
+            self._attached.extend(b.keys(n) for b in st.attached_since)
+        changed = bool(st.detached_since or st.attached_since)
         due = (not self.written or state % self.every == 0
                or (self.topology_changes and changed))
-        snapshot = (runner.x.copy(), float(runner.period), runner.bonds.copy(), dict(row))
+        snapshot = (st.x.copy(), float(st.period), st.bonds.copy(), dict(row))
         if due:
-            self._write(runner, *snapshot)
+            self._write(run, *snapshot)
         else:
             self._pending = snapshot
 
-    def close(self, runner):
+    def close(self, run):
         if self._pending is not None:
-            self._write(runner, *self._pending)
+            self._write(run, *self._pending)
 
-    def _write(self, runner, x, period, bonds, row):
-        sp = runner.specimen
+    def _write(self, run, x, period, bonds, row):
+        sp = run.specimen
         if not self.written:
             self._start(int(row["state"]))
         keys = np.concatenate(self._attached) if self._attached else None
-        frame = network_frame(x, period, bonds, sp.positions, sp.bottom, sp.top, runner.c0,
+        frame = network_frame(x, period, bonds, sp.positions, sp.bottom, sp.top, run.c0,
                               self.fields, keys, row)
         for s in self.sinks:
             s.add(frame)
@@ -399,7 +400,7 @@ class SeriesWriter:
 
 
 def observers_for(cfg, outdir):
-    """The observers ``ncdtruss run`` passes to the Runner: a :class:`SeriesWriter` if
+    """The observers ``ncdtruss run`` passes to the run: a :class:`SeriesWriter` if
     ``cfg.output.write`` names formats, else none (nothing computed, nothing written)."""
     o = cfg.output
     if not o.write:

@@ -58,7 +58,7 @@ def run_specimen(base_dict: dict, lam: float, k: int, root: str, keep_records: b
     """Run one specimen and write its records and summary; returns the summary.
     Never raises for a failed run: the failure is the recorded outcome."""
     from ..io.files import atomic_write, records_csv, _jsonable
-    from ..runner import run
+    from ..driver import run
 
     out = specimen_dir(root, lam, k)
     t0 = time.perf_counter()

@@ -30,7 +30,6 @@ import time
 
 import numpy as np
 
-from ..errors import InputError
 from ..outcomes import COMPLETED, RUNAWAY
 from .analysis import stages, unloading_metrics
 
@@ -66,7 +65,7 @@ def fig5(out, base):
     """One λ = 0.5 specimen: the lone specimen of the default seed (``ncdtruss run`` at
     the defaults draws the same one)."""
     from ..io.files import table_csv, atomic_write
-    from ..runner import run
+    from ..driver import run
     from ..io.series import SeriesWriter
 
     cfg = copy.deepcopy(base)
@@ -101,8 +100,9 @@ def fig5(out, base):
 def moduli_table(n, lambdas, seed=0, nx=10, ny=10, connectivity=1.1, c0=1.0):
     """⟨E22⟩, ⟨ν⟩, ⟨M⟩ at t = 0 for ``n`` specimens per λ (one LU each, no load path)."""
     from ..bonds import initial_bonds, interaction_radius
-    from ..runner import normalization, specimen_seed
-    from ..solver import initial_moduli
+    from ..moduli import normalization
+    from ..driver import specimen_seed
+    from ..moduli import initial_moduli
     from ..specimen import generate
 
     vfe = normalization(connectivity, 1.0, 1.0, c0)

@@ -11,7 +11,15 @@ sys.path.insert(0, HERE)
 from cases import CASES, ENSEMBLE_ARGS, VOLATILE  # noqa: E402
 
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-           OMPI_MCA_rmaps_base_oversubscribe="1", OMP_NUM_THREADS="1")
+           OMPI_MCA_rmaps_base_oversubscribe="1", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+# The last bits of a run depend on the BLAS that PETSc and numpy load through Debian's
+# libblas.so.3 alternative: the reference BLAS of a fresh machine, or OpenBLAS once a
+# package that brings it is installed (Debian's paraview does). The golden outputs were
+# made with the reference BLAS; it is loaded ahead of the alternative when it is there.
+REFERENCE_BLAS = ["/usr/lib/x86_64-linux-gnu/blas", "/usr/lib/x86_64-linux-gnu/lapack"]
+HAVE_REFERENCE_BLAS = all(os.path.exists(os.path.join(d, f"lib{os.path.basename(d)}.so.3")) for d in REFERENCE_BLAS)
+if HAVE_REFERENCE_BLAS:
+    ENV["LD_LIBRARY_PATH"] = ":".join(REFERENCE_BLAS + [p for p in [os.environ.get("LD_LIBRARY_PATH")] if p])
 
 
 def command(name, config, out):

@@ -1,0 +1,182 @@
+"""One specimen through a load history (the paper's sections 3.2 and 4).
+
+A :class:`Run` is the set-up of one specimen (configuration, specimen, control
+strategy, scheme, the live topology cache, observers) and its
+:class:`~ncdtruss.state.RunState`; :meth:`Run.run` is the load loop: for every increment
+of every branch it calls the scheme (:data:`ncdtruss.schemes.SCHEMES`), which records
+every equilibrium on the way; a run that ends early raises
+:class:`~ncdtruss.state.RunEnded` from where it ends, and the loop records the outcome.
+
+Observers are objects with any of ``start(run)``, ``on_state(run, row)`` (after every
+recorded state; ``run.state`` is that state), ``on_increment(run, done, total)`` (after
+every completed increment, where a run may be checkpointed) and ``close(run)``.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ._petsc import event
+from .bonds import VerletList, initial_bonds, interaction_radius
+from .config import Config
+from .control import make_control
+from .moduli import initial_moduli, normalization
+from .outcomes import COMPLETED, INTERRUPTED, MECHANISM, SOLVER_FAILURE
+from .records import build_result, record_state
+from .schemes import SCHEMES
+from .specimen import Specimen, generate, read_positions
+from .stages import solve_at
+from .state import RunEnded, RunState
+from .topology import LiveTopology
+
+
+def specimen_seed(seed: int, index: int = -1):
+    """The seed of a lone specimen (``index = -1``) or of specimen ``index`` of an
+    ensemble: the ``index``-th child of ``SeedSequence(seed).spawn``, so any specimen of
+    an ensemble can be regenerated alone."""
+    if index < 0:
+        return seed
+    return np.random.SeedSequence(seed, spawn_key=(index,))
+
+
+def make_specimen(cfg: Config) -> Specimen:
+    """The specimen of ``cfg.specimen``: generated, or read from ``specimen.positions``."""
+    s = cfg.specimen
+    dmin = s.min_distance * min(s.ax, s.ay)
+    if s.positions:
+        return read_positions(s.positions, None, None, s.ax, s.ay, dmin)
+    return generate(s.nx, s.ny, s.disorder, specimen_seed(s.seed, s.index), s.ax, s.ay, dmin)
+
+
+class Run:
+    """One specimen through its load history; see the module docstring.
+
+    cfg       : a validated :class:`~ncdtruss.config.Config`
+    specimen  : the :class:`~ncdtruss.specimen.Specimen` (default: made from ``cfg``)
+    observers : see the module docstring
+    comm      : a PETSc communicator with several processes: the equilibrium is
+                distributed over them (:mod:`ncdtruss.distributed`)
+    state     : a :class:`~ncdtruss.state.RunState` to continue from (a checkpoint);
+                default: the stress-free start
+    """
+
+    def __init__(self, cfg: Config, specimen: Specimen | None = None, observers=(), comm=None, state=None):
+        self.cfg = cfg
+        self.comm = comm
+        self.observers = list(observers)
+        self.specimen = sp = specimen if specimen is not None else make_specimen(cfg)
+        self.c0 = cfg.material.c0
+        self.detach_strain = cfg.material.detach_strain
+        self.reattach = cfg.scheme.reattach
+        self.radius = interaction_radius(cfg.specimen.connectivity, sp.ax, sp.ay)
+        self.initial_bonds = initial_bonds(sp.positions, sp.period0, self.radius)
+        self.verlet = VerletList(self.radius)   # the attach test's candidate pairs
+        self.h0 = self.height(sp.positions)
+        self.vfe = normalization(cfg.specimen.connectivity, sp.ax, sp.ay, self.c0)
+        scale = self.vfe if cfg.load.stress_units == "normalized" else 1.0
+        self.control = make_control(cfg.load.control, sp, scale, cfg.solver.runaway_strain)
+        self.advance, self.relax = SCHEMES[cfg.scheme.name]
+        self.topology = LiveTopology(sp, cfg.load.control, self.c0, cfg.solver, comm)
+        # largest move of one descent step: a small fraction of the smallest rest length
+        b = self.initial_bonds
+        self.max_move = 0.05 * float(b.d0.min()) if len(b) else 0.05 * min(sp.ax, sp.ay)
+        self.state = state if state is not None else RunState.initial(sp, self.initial_bonds)
+        self.topology.restore(self.state, self.control)
+
+    def height(self, x) -> float:
+        """H = mean top y − mean bottom y of positions ``x`` (n, 2)."""
+        sp = self.specimen
+        return float(x[sp.top, 1].mean() - x[sp.bottom, 1].mean())
+
+    def _solver_keywords(self) -> dict:
+        return dict(linear=self.cfg.solver.linear, direct_max_dofs=self.cfg.solver.direct_max_dofs, comm=self.comm)
+
+    # -- observers ---------------------------------------------------------------------
+    def _notify(self, method, *args):
+        with event("output"):
+            for ob in self.observers:
+                fn = getattr(ob, method, None)
+                if fn is not None:
+                    fn(self, *args)
+
+    def notify_state(self, row):
+        self._notify("on_state", row)
+
+    # -- the load loop -------------------------------------------------------------------
+    def _moduli(self, st):
+        # under stress control the run's first topology is the moduli's (same bonds,
+        # positions and boundary conditions): reuse it
+        reuse = self.control.name == "stress" and st.bonds is self.initial_bonds and self.topology.problem is None
+        st.moduli = initial_moduli(self.specimen, self.initial_bonds, self.c0,
+                                   topology=self.topology.get(st) if reuse else None, **self._solver_keywords())
+
+    def increments(self):
+        """(branch, increment, start, target, (first, last load of the branch)) of every
+        increment of the history, in order."""
+        targets = self.cfg.load.resolved_targets()
+        n = self.cfg.load.increments
+        for b in range(len(targets) - 1):
+            a, z = targets[b], targets[b + 1]
+            for k in range(1, n + 1):
+                # the branch ends exactly on its target
+                yield b, k, a + (z - a) * (k - 1) / n, (z if k == n else a + (z - a) * k / n), (a, z)
+
+    def _history(self, st):
+        if not st.records:
+            if not solve_at(self, st, 0.0):
+                raise RunEnded(MECHANISM, "no equilibrium of the initial bond set at zero load")
+            record_state(self, st, 0, 0, 0)
+        total = (len(self.cfg.load.resolved_targets()) - 1) * self.cfg.load.increments
+        done = 0
+        for b, k, start, target, ends in self.increments():
+            done += 1
+            if (b, k) <= st.position:
+                continue
+            self.advance(self, st, start, target, b, k, ends)
+            st.position = (b, k)
+            self._notify("on_increment", done, total)
+
+    def run(self):
+        """Run the load history from the start, or from the state's position (a restart);
+        returns the :class:`~ncdtruss.records.Result`. Every computed state is kept
+        whatever ends the run; an unexpected exception (a bug) is re-raised after the
+        observers were closed, with ``st.outcome`` set."""
+        t0 = time.perf_counter()
+        st = self.state
+        self._notify("start")
+        try:
+            if st.moduli is None:
+                self._moduli(st)
+            self._history(st)
+            st.outcome = st.outcome or COMPLETED
+        except RunEnded as e:
+            st.outcome, st.reason = e.outcome, e.reason
+        except KeyboardInterrupt:
+            st.outcome, st.reason = INTERRUPTED, f"interrupted at load {st.load:.6g}; records up to the last state kept"
+        except BaseException as e:
+            st.outcome, st.reason = SOLVER_FAILURE, f"internal error at load {st.load:.6g}: {type(e).__name__}: {e}"
+            self._close()
+            raise
+        self._close()
+        return self.result(time.perf_counter() - t0)
+
+    def _close(self):
+        self._notify("close")
+        self.topology.drop(self.state)
+
+    def result(self, wall: float = 0.0):
+        """The :class:`~ncdtruss.records.Result` of the run so far."""
+        return build_result(self, self.state, wall)
+
+
+def run(cfg: Config | None = None, specimen: Specimen | None = None, observers=()):
+    """Run one specimen through ``cfg``'s load history; returns a :class:`~ncdtruss.records.Result`.
+
+    >>> from ncdtruss import Config, run
+    >>> res = run(Config())                    # the paper's defaults
+    >>> res.summary["outcome"], res["sigma22"][-1]
+    """
+    cfg = (cfg or Config()).validate()
+    return Run(cfg, specimen, observers).run()
+

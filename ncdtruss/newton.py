@@ -1,0 +1,347 @@
+"""The PETSc solver of one topology: SNES (Newton + line search) and its linear solver.
+
+A :class:`NewtonSolver` owns the PETSc objects of one :class:`~ncdtruss.problem.TrussProblem`
+(the AIJ matrix of its pattern, the work vectors, the SNES and its KSP, under MPI the
+ghost scatter), reused across load increments and Newton iterations and destroyed with
+the topology. Its callbacks take numpy views of PETSc's vectors and call the problem.
+
+All PETSc objects use the options prefix ``ncd_`` (``-ncd_snes_monitor``,
+``-ncd_ksp_type``, ``-ncd_pc_factor_mat_solver_type mumps`` ...). Defaults are set on the
+objects (``newtonls`` with the ``bt`` line search, ``preonly`` + LU with AMD ordering),
+then ``setFromOptions`` lets the command line override them; the few defaults petsc4py
+3.18 cannot set on an object are inserted in the options database only while
+``setFromOptions`` reads them (:class:`~ncdtruss._petsc.options_defaults`), so the
+database is left as it was found.
+
+Linear solvers (``solver.linear``):
+
+lu    : preonly + PETSc's LU with AMD ordering; a zero pivot is shifted (a floppy mode the
+        local rigidity check did not catch carries no force, so the residual has no
+        component along it and any step along it is as good as another;
+        docs/stability.md). ``-ncd_pc_factor_shift_type none`` turns it off.
+mumps : preonly + MUMPS LU with null-pivot detection (ICNTL(24) = 1).
+gamg  : GMRES + smoothed-aggregation AMG with the rigid-body modes of the current
+        positions as near-null space; with the period L free, AMG gets the particle block
+        and L its own one-unknown block (multiplicative field split). The interpolation is
+        reused while the topology lives. A failed Krylov solve falls back to MUMPS for the
+        rest of this topology.
+auto  : LU up to ``direct_max_dofs`` unknowns, GAMG above (MUMPS instead of LU on several
+        MPI ranks, PETSc's LU being serial).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ._petsc import get_petsc, options_defaults
+from .assembly import PetscMatrix
+
+PREFIX = "ncd_"
+# Newton's tolerances: forces are O(c0 strain); quadratic convergence makes a tight
+# absolute floor cheap (the absolute one is the problem's, above its rounding floor).
+# Overridable by -ncd_snes_rtol / -ncd_snes_atol / ...
+SNES_RTOL = 1e-10
+SNES_STOL = 1e-14
+SNES_MAX_IT = 50
+# solver.linear = "auto": direct below this many unknowns, GAMG above. benchmarks/scaling.py,
+# one loading increment: LU (AMD) 0.71 s, GAMG 0.65 s at 10^4 particles (2e4 unknowns);
+# 14.8 s against 7.5 s at 10^5 (docs/scaling.md)
+DIRECT_MAX_DOFS = 30000
+# GAMG's Krylov solve: tight enough that Newton keeps its quadratic rate to its atol
+KSP_RTOL = 1e-9
+KSP_MAX_IT = 1000
+SNES_DIVERGED_LINEAR_SOLVE = -3
+
+
+def linear_kind(linear: str, ndof: int, direct_max_dofs: int, processes: int = 1) -> str:
+    """The linear solver ``solver.linear`` means for a system of ``ndof`` unknowns."""
+    big = ndof > direct_max_dofs
+    if processes > 1:  # PETSc's LU is serial
+        return "gamg" if linear == "gamg" or (linear == "auto" and big) else "mumps"
+    if linear != "auto":
+        return linear
+    return "gamg" if big else "lu"
+
+
+class NewtonSolver:
+    """SNES + KSP of one topology.
+
+    problem : the :class:`~ncdtruss.problem.TrussProblem`
+    prefix  : PETSc options prefix (``ncd_``; the t = 0 moduli use ``ncd_moduli_``)
+    linear, direct_max_dofs : ``solver.linear`` and ``solver.direct_max_dofs``
+    comm    : the PETSc communicator of a distributed problem (None: COMM_SELF)
+    """
+
+    def __init__(self, problem, prefix=PREFIX, linear="auto", direct_max_dofs=DIRECT_MAX_DOFS, comm=None):
+        PETSc = get_petsc()
+        self.problem = p = problem
+        self.prefix = prefix
+        self.comm = comm if comm is not None and comm.getSize() > 1 else PETSc.COMM_SELF
+        self.kind = linear_kind(linear, p.ndof, int(direct_max_dofs), self.comm.getSize())
+        self.fell_back = False
+        self.sigma = 0.0
+        self.history = None
+        self._owned = []          # PETSc objects to destroy
+        self._snes = self._ksp_descent = self._is = self._scatter = self.A = None
+        self._nns = {}
+        if p.ndof > 0:
+            self._build()
+
+    # -- PETSc objects -------------------------------------------------------------
+    def _vec(self, n=None):
+        """A PETSc vector of the rows [lo, hi) of this process (serial: all)."""
+        PETSc = get_petsc()
+        p = self.problem
+        if self.comm.getSize() == 1:
+            v = PETSc.Vec().createSeq(p.ndof if n is None else n, comm=PETSc.COMM_SELF)
+        elif n is None:
+            v = PETSc.Vec().createMPI((p.hi - p.lo, p.ndof), comm=self.comm)
+        else:  # the first n unknowns (the particle block)
+            lo, hi = min(p.lo, n), min(p.hi, n)
+            v = PETSc.Vec().createMPI((hi - lo, n), comm=self.comm)
+        self._owned.append(v)
+        return v
+
+    def _build(self):
+        PETSc = get_petsc()
+        p = self.problem
+        local = None if p.partition is None else p.hi - p.lo
+        self.A = PetscMatrix(p.pattern, comm=self.comm, local_rows=local)
+        self._xv, self._rv, self._bv, self._sv = self._vec(), self._vec(), self._vec(), self._vec()
+        if p.partition is not None:
+            self._xn = PETSc.Vec().createSeq(len(p.needed), comm=PETSc.COMM_SELF)
+            is_need = PETSc.IS().createGeneral(p.needed.astype(PETSc.IntType), comm=PETSc.COMM_SELF)
+            self._scatter = PETSc.Scatter().create(self._xv, is_need, self._xn, None)
+            is_need.destroy()
+            self._owned += [self._xn, self._scatter]
+        snes = PETSc.SNES().create(comm=self.comm)
+        self._owned.append(snes)
+        snes.setOptionsPrefix(self.prefix)
+        snes.setType("newtonls")
+        snes.setTolerances(rtol=SNES_RTOL, atol=p.atol, stol=SNES_STOL, max_it=SNES_MAX_IT)
+        snes.setFunction(self._snes_function, self._rv)
+        snes.setJacobian(self._snes_jacobian, self.A.mat)
+        with options_defaults(snes.getKSP().getOptionsPrefix(), self._configure_ksp(snes.getKSP(), self.kind)):
+            snes.setFromOptions()
+        self._snes = snes
+
+    def _configure_ksp(self, ksp, kind) -> dict:
+        """Set the linear solver of ``ksp`` (its prefix set) to ``kind``; returns the
+        defaults to insert while its ``setFromOptions`` runs."""
+        PETSc = get_petsc()
+        pc = ksp.getPC()
+        if kind in ("lu", "mumps"):
+            ksp.setType("preonly")
+            pc.setType("lu")
+            if kind == "mumps":
+                self._use_mumps(ksp)
+                return {}
+            # AMD: the smallest factor and the fastest factorization at every size
+            # measured (3.5x faster than PETSc's default ND at 100 x 100; docs/scaling.md)
+            pc.setFactorOrdering("amd")
+            if ksp.getOptionsPrefix() == PREFIX:  # Newton's own solve only, as before the descent path
+                pc.setFactorShift(PETSc.Mat.FactorShiftType.NONZERO)
+            return {}
+        if kind != "gamg":
+            raise ValueError(f"unknown linear solver {kind!r}")
+        ksp.setType("gmres")
+        ksp.setGMRESRestart(100)
+        ksp.setTolerances(rtol=KSP_RTOL, atol=1e-14 * self.problem.c0, max_it=KSP_MAX_IT)
+        if self.problem.dm.ldof < 0:
+            pc.setType("gamg")
+            self.A.mat.setNearNullSpace(self._near_null_space(False))
+            return {"pc_gamg_reuse_interpolation": "true"}
+        # The period L couples every unknown on the seam (a row and column of ~4 ny
+        # entries) and spoils AMG's aggregation: AMG gets the particle block, L its own
+        # one-unknown block, multiplicatively (block Gauss-Seidel). 23 instead of 35
+        # GMRES iterations at 1e5 particles.
+        pc.setType("fieldsplit")
+        iu, il = self._split_is()
+        pc.setFieldSplitIS(("u", iu), ("l", il))
+        pc.setFieldSplitType(PETSc.PC.CompositeType.MULTIPLICATIVE)
+        iu.compose("nearnullspace", self._near_null_space(True))
+        ku, kl = pc.getFieldSplitSubKSP()
+        for sub, sub_pc in ((ku, "gamg"), (kl, "jacobi")):
+            sub.setType("preonly")
+            sub.getPC().setType(sub_pc)
+        with options_defaults(ku.getOptionsPrefix(), {"pc_gamg_reuse_interpolation": "true"}):
+            ku.setFromOptions()
+        return {}
+
+    def _use_mumps(self, ksp):
+        """MUMPS LU with null-pivot detection (ICNTL(24) = 1; -ncd_mat_mumps_icntl_24 overrides)."""
+        pc = ksp.getPC()
+        pc.setFactorSolverType("mumps")
+        ksp.setOperators(self.A.mat)
+        pc.setFactorSetUpSolverType()
+        pc.getFactorMatrix().setMumpsIcntl(24, 1)
+
+    def _split_is(self):
+        """Index sets of the particle unknowns and of the period, rows of this process."""
+        PETSc = get_petsc()
+        if self._is is None:
+            p = self.problem
+            ulo, uhi = min(p.lo, p.nfree), min(p.hi, p.nfree)
+            owns = 1 if p.lo <= p.dm.ldof < p.hi else 0
+            self._is = (PETSc.IS().createStride(uhi - ulo, ulo, 1, comm=self.comm),
+                        PETSc.IS().createStride(owns, p.dm.ldof, 1, comm=self.comm))
+            self._owned += list(self._is)
+        return self._is
+
+    def _near_null_space(self, particles_only):
+        """Rigid-body modes (x, y translation, in-plane rotation) on the particle unknowns,
+        zero on the period (or without it: ``particles_only``), orthonormalized (PETSc
+        requires it)."""
+        PETSc = get_petsc()
+        if particles_only in self._nns:
+            return self._nns[particles_only]
+        p = self.problem
+        c = p.base_x - p.base_x.mean(axis=0)
+        modes = np.zeros((3, 2 * len(c)))
+        modes[0, 0::2] = 1.0
+        modes[1, 1::2] = 1.0
+        modes[2, 0::2] = -c[:, 1]
+        modes[2, 1::2] = c[:, 0]
+        n = p.nfree if particles_only else p.ndof
+        lo, hi = min(p.lo, n), min(p.hi, n)
+        vecs = []
+        for m in modes:
+            full = np.zeros(n)
+            full[: p.nfree] = m[p.dm.free_flat]
+            v = self._vec(n)
+            v.setArray(full[lo:hi])
+            for u in vecs:  # Gram-Schmidt with PETSc's (parallel) dot products
+                v.axpy(-v.dot(u), u)
+            v.normalize()
+            vecs.append(v)
+        ns = PETSc.NullSpace().create(vectors=vecs, comm=self.comm)
+        self._owned.append(ns)
+        self._nns[particles_only] = ns
+        return ns
+
+    def near_null_space_vectors(self) -> np.ndarray:
+        """The near-null space handed to GAMG as rows of a (3, n) array (this process's
+        rows), or an empty array when the solver is not GAMG."""
+        ns = self._nns.get(True) or self._nns.get(False)
+        return np.array([v.getArray() for v in ns.getVecs()]) if ns is not None else np.zeros((0, 0))
+
+    def _fall_back(self, ksp):
+        """Switch ``ksp`` to MUMPS for the rest of this topology (after GAMG failed)."""
+        ksp.setType("preonly")
+        ksp.setTolerances(rtol=KSP_RTOL)
+        ksp.getPC().setType("lu")
+        self._use_mumps(ksp)
+        self.fell_back = True
+
+    # -- vectors <-> numpy -------------------------------------------------------------
+    def _set(self, v, full):
+        p = self.problem
+        v.setArray(full if p.partition is None else full[p.lo:p.hi])
+
+    def _get_full(self, v) -> np.ndarray:
+        a = v.getArray(readonly=True)
+        p = self.problem
+        return a.copy() if p.partition is None else p.partition.allgather(a)
+
+    def _read(self, X):
+        """The unknowns this process reads (serial: all of X)."""
+        if self._scatter is None:
+            return X.getArray(readonly=True)
+        PETSc = get_petsc()
+        self._scatter.scatter(X, self._xn, addv=PETSc.InsertMode.INSERT_VALUES, mode=PETSc.ScatterMode.FORWARD)
+        return self._xn.getArray(readonly=True)
+
+    def _snes_function(self, snes, X, F):
+        x, period = self.problem.state_from_needed(self._read(X))
+        F.setArray(self.problem.residual_rows(x, period, self.sigma))
+
+    def _snes_jacobian(self, snes, X, J, P):
+        x, period = self.problem.state_from_needed(self._read(X))
+        self.A.set_values(self.problem.jacobian_rows(x, period, self.sigma))
+
+    # -- solves ---------------------------------------------------------------------------
+    def solve(self, q0, sigma=0.0, history=False):
+        """Newton from q0 at load σ. Returns (q, converged, reason, iterations).
+
+        When the linear solve fails under an iterative solver, the solve is repeated once
+        from q0 with MUMPS (``fell_back`` is then set; the run counts it). A state whose
+        recomputed residual is below the problem's floor is accepted (docs/stability.md).
+        """
+        self.sigma = float(sigma)
+        p = self.problem
+        if p.ndof == 0:
+            return np.zeros(0), True, 1, 0
+        snes = self._snes
+        for attempt in range(2):
+            if history:
+                snes.setConvergenceHistory(length=SNES_MAX_IT + 1, reset=True)
+            self._set(self._xv, q0)
+            with np.errstate(all="ignore"):
+                snes.solve(None, self._xv)
+            reason = snes.getConvergedReason()
+            ksp = snes.getKSP()
+            if reason == SNES_DIVERGED_LINEAR_SOLVE and attempt == 0 and ksp.getType() != "preonly":
+                self._fall_back(ksp)
+                continue
+            break
+        its = snes.getIterationNumber()
+        q = self._get_full(self._xv)
+        if history:
+            self.history = np.asarray(snes.getConvergenceHistory()[0], float)
+        ok = reason > 0 and np.isfinite(q).all()
+        if not ok and np.isfinite(q).all():
+            fnorm = float(np.linalg.norm(p.residual(q, self.sigma)))  # recomputed: SNES may keep a stale norm
+            if np.isfinite(fnorm) and fnorm <= p.floor:
+                ok = True
+        return q, bool(ok), int(reason), int(its)
+
+    def _descent_ksp(self):
+        PETSc = get_petsc()
+        if self._ksp_descent is None:
+            ksp = PETSc.KSP().create(comm=self.comm)
+            self._owned.append(ksp)
+            ksp.setOptionsPrefix(self.prefix + "descent_")
+            ksp.setOperators(self.A.mat)
+            with options_defaults(ksp.getOptionsPrefix(), self._configure_ksp(ksp, self.kind)):
+                ksp.setFromOptions()
+            self._ksp_descent = ksp
+        return self._ksp_descent
+
+    def linear_solve(self, data, rhs, newton_ksp=False):
+        """Solve A(data) dq = rhs with this topology's matrix (CSR values ``data`` of this
+        process's rows); ``rhs`` and the result are full vectors; None on failure.
+
+        The KSP has the prefix ``ncd_descent_`` and the same solver kind as Newton's (MUMPS
+        if that fails); ``newton_ksp``: Newton's own KSP instead (its options and, under
+        GAMG, its hierarchy, which the next Newton solve then reuses).
+        """
+        PETSc = get_petsc()
+        ksp = self._snes.getKSP() if newton_ksp else self._descent_ksp()
+        if newton_ksp:
+            ksp.setOperators(self.A.mat)
+        self.A.set_values(data)
+        ksp.setOperators(self.A.mat)
+        self._set(self._bv, rhs)
+        for attempt in range(2):
+            try:
+                ksp.solve(self._bv, self._sv)
+                failed = ksp.getConvergedReason() < 0
+            except PETSc.Error:  # zero pivot and the like
+                failed = True
+            if failed and attempt == 0 and ksp.getType() != "preonly":
+                self._fall_back(ksp)
+                continue
+            break
+        if failed:
+            return None
+        s = self._get_full(self._sv)
+        return s if np.isfinite(s).all() else None
+
+    def destroy(self):
+        for obj in reversed(self._owned):
+            obj.destroy()
+        self._owned = []
+        self._snes = self._ksp_descent = self._is = self._scatter = None
+        self._nns = {}
+        if self.A is not None:
+            self.A.destroy()
+            self.A = None

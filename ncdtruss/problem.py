@@ -1,0 +1,250 @@
+"""The equilibrium equations of one topology: residual, Jacobian and energy (eq 19–25).
+
+A :class:`TrussProblem` is the frozen bond set (stage one of the paper's section 3.2)
+with its DOF map: it knows which unknowns are free and computes, from numpy arrays, the
+residual, the CSR values of the Jacobian and the energy. It holds no PETSc object; the
+solver (:mod:`ncdtruss.newton`) owns those (DOLFINx's ``NonlinearProblem`` apart from
+its ``NewtonSolver``).
+
+Unknowns q = (free particle coordinates, L). The residual is
+
+    R(q) = ∂U/∂q − f_ext,   f_ext on each top-row y = σ L / n_top   (stress control)
+
+(the total vertical force F = σ L is shared equally by the top row, σ the macro true
+stress). Its L-dependence gives the non-symmetric Jacobian entries ∂R_{y_top}/∂L =
+−σ / n_top. Under strain control the top row's y is prescribed, there is no external
+term, and σ22 = (Σ_top ∂U/∂y) / L is the reaction.
+
+The problem computes the rows ``[lo, hi)`` of a :class:`~ncdtruss.distributed.Partition`
+(the bonds that touch them); serially that is every row and every bond. The methods
+that take a full unknown vector ``q`` return full vectors on every process.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ._petsc import event
+from .assembly import Pattern
+from .dofs import build_dofmap
+from .element import axial_force, element_forces, element_tangents, energy, geometry
+
+# Newton's absolute tolerance on |R|_2 (c0) at paper size; see TrussProblem.atol
+SNES_ATOL = 1e-12
+# A state whose residual 2-norm is below RESIDUAL_FLOOR * c0 is an equilibrium even when
+# Newton stopped without meeting its tolerances (a line search that cannot go below the
+# rounding floor next to a nearly floppy mode): three orders above SNES_ATOL, far below
+# any bond force that matters (c0 S >= 1e-4 c0 in practice).
+RESIDUAL_FLOOR = 1e-9
+
+
+class TrussProblem:
+    """Residual, Jacobian and energy of one bond set.
+
+    specimen  : :class:`~ncdtruss.specimen.Specimen` (the boundary rows)
+    bonds     : :class:`~ncdtruss.bonds.Bonds`, all of them (the DOF map leaves out the
+                bonds of rattlers)
+    x         : (n, 2) positions (ax) the DOF map is built at, including the values of
+                the fixed coordinates
+    period    : L (ax)
+    control   : "stress" or "strain"
+    c0        : bond stiffness EA (force units)
+    partition : a :class:`~ncdtruss.distributed.Partition` factory (called with this
+                problem) when the rows are split over processes; None: serial
+    """
+
+    def __init__(self, specimen, bonds, x, period, control="stress", c0=1.0, partition=None):
+        self.specimen = specimen
+        self.control = control
+        self.c0 = float(c0)
+        self.dm = dm = build_dofmap(specimen, x, period, bonds, c0=c0, control=control)
+        ab = dm.active_bonds
+        self.bi, self.bj = bonds.i[ab], bonds.j[ab]
+        self.bs, self.bd0 = bonds.shift[ab], bonds.d0[ab]
+        g = dm.gdof
+        self.edof = np.column_stack([g[self.bi, 0], g[self.bi, 1], g[self.bj, 0], g[self.bj, 1],
+                                     np.where(self.bs != 0, dm.ldof, -1)])
+        self.top = specimen.top
+        self.ntop = len(self.top)
+        self.top_ydof = g[self.top, 1]
+        self.load_dofs = self.top_ydof[self.top_ydof >= 0]
+        # rows of the load coupling dR_y,top/dL (stress control with L free)
+        self.load_rows = self.load_dofs if control == "stress" and dm.ldof >= 0 else np.zeros(0, np.int64)
+        self.nfree = len(dm.free_flat)
+        self.base_x = np.array(x, dtype=float)
+        self.base_period = float(period)
+        self._tolerances()
+        self.partition = partition(self) if partition is not None else None
+        self._setup_rows()
+
+    def _tolerances(self):
+        """Newton's absolute tolerance and the accept-at-floor level (c0).
+
+        The residual's rounding floor: each bond force carries an error of about
+        c0 eps |x| / d0 (positions of magnitude |x| are subtracted), and the 2-norm sums
+        ndof of them, so it grows like sqrt(ndof) |x|: ~1e-14 c0 at 10 x 10 particles,
+        1.3e-10 c0 measured at 1000 x 1000. Newton's absolute tolerance stays above it
+        (unchanged at paper size, where SNES_ATOL is larger), and so does the floor at
+        which a stalled state is accepted.
+        """
+        extent = float(np.abs(self.base_x).max()) if self.base_x.size else 0.0
+        d0 = float(np.mean(self.bd0)) if len(self.bd0) else 1.0
+        rounding = 2.0 * np.finfo(float).eps * np.sqrt(max(self.ndof, 1)) * extent / d0
+        self.atol = self.c0 * max(SNES_ATOL, rounding)
+        self.floor = max(RESIDUAL_FLOOR * self.c0, 10.0 * self.atol)
+
+    def _setup_rows(self):
+        """The bonds, CSR pattern and residual scatter map of the rows this process owns."""
+        dm = self.dm
+        extra = None
+        if len(self.load_rows):
+            extra = np.column_stack([self.load_rows, np.full(len(self.load_rows), dm.ldof)])
+        part = self.partition
+        if part is None:
+            self.lo, self.hi = 0, self.ndof
+            self.local = slice(None)
+            self.pattern = Pattern.from_bonds(self.bi, self.bj, self.edof, dm.gdof, dm.ldof, dm.ndof, extra)
+            self.needed = None
+        else:
+            self.lo, self.hi = part.lo, part.hi
+            self.local = part.local_bonds(self.edof, dm.ldof)
+            if extra is not None:
+                extra = extra[(extra[:, 0] >= self.lo) & (extra[:, 0] < self.hi)]
+            full = Pattern.from_bonds(self.bi[self.local], self.bj[self.local], self.edof[self.local], dm.gdof,
+                                      dm.ldof, dm.ndof, extra)
+            self.pattern = full.restrict(self.lo, self.hi)
+        lb = self.local
+        self.lbi, self.lbj, self.lbs, self.lbd0 = self.bi[lb], self.bj[lb], self.bs[lb], self.bd0[lb]
+        flat = self.edof[lb].reshape(-1)
+        self._fvalid = np.flatnonzero((flat >= self.lo) & (flat < self.hi))
+        self._fdofs = flat[self._fvalid] - self.lo
+        ty = self.load_dofs
+        self._lty = ty[(ty >= self.lo) & (ty < self.hi)] - self.lo
+        if part is not None:
+            # the unknowns this process reads: its own, its bonds' ghosts and L
+            need = [np.arange(self.lo, self.hi), flat[flat >= 0]]
+            if dm.ldof >= 0:
+                need.append([dm.ldof])
+            self.needed = np.unique(np.concatenate(need)).astype(np.int64)
+            self._need_free = self.needed[self.needed < self.nfree]
+            self._need_flat = dm.free_flat[self._need_free]
+
+    # -- state <-> unknowns -------------------------------------------------
+    @property
+    def ndof(self) -> int:
+        return self.dm.ndof
+
+    @property
+    def top_loaded(self) -> bool:
+        """Every top-row particle is in the solve (else the load has no path)."""
+        return bool(self.dm.active[self.top].all())
+
+    def pack(self, x, period) -> np.ndarray:
+        """Positions (n, 2) and L -> the unknown vector (ndof,)."""
+        q = np.empty(self.ndof)
+        q[: self.nfree] = np.asarray(x).reshape(-1)[self.dm.free_flat]
+        if self.dm.ldof >= 0:
+            q[self.dm.ldof] = period
+        return q
+
+    def unpack(self, q):
+        """The unknown vector -> (positions (n, 2), L); fixed coordinates from ``base_x``."""
+        x = self.base_x.copy()
+        x.reshape(-1)[self.dm.free_flat] = q[: self.nfree]
+        period = q[self.dm.ldof] if self.dm.ldof >= 0 else self.base_period
+        return x, float(period)
+
+    def state_from_needed(self, qn):
+        """Positions and L from the unknowns this process reads (``needed``; serial: all)."""
+        if self.needed is None:
+            return self.unpack(qn)
+        x = self.base_x.copy()
+        x.reshape(-1)[self._need_flat] = qn[: len(self._need_free)]
+        period = float(qn[-1]) if self.dm.ldof >= 0 else self.base_period
+        return x, period
+
+    def set_prescribed(self, flat_index, values):
+        """Set fixed coordinates (``x.ravel()[flat_index]``, e.g. the top row's y under strain control)."""
+        self.base_x.reshape(-1)[flat_index] = values
+
+    # -- the rows of this process --------------------------------------------------
+    def _local_bond_state(self, x, period):
+        _, d, n = geometry(x, period, self.lbi, self.lbj, self.lbs)
+        return d, n, axial_force(d, self.lbd0, self.c0)
+
+    def residual_rows(self, x, period, sigma) -> np.ndarray:
+        """R on the rows [lo, hi) at positions x (n, 2), period L and load σ (c0/ax)."""
+        with event("kernels"):
+            d, n, f = self._local_bond_state(x, period)
+            fe = element_forces(n, f, self.lbs).reshape(-1)
+            R = np.bincount(self._fdofs, weights=fe[self._fvalid], minlength=self.hi - self.lo)
+            if self.control == "stress":
+                R[self._lty] -= sigma * period / self.ntop
+        return R
+
+    def _tangents(self, x, period, sigma, frozen_load=False):
+        d, n, f = self._local_bond_state(x, period)
+        ke = element_tangents(n, d, self.lbd0, f, self.lbs, self.c0)
+        extra = None
+        if len(self.pattern.extra_slot):
+            extra = np.full(len(self.pattern.extra_slot), 0.0 if frozen_load else -sigma / self.ntop)
+        return ke, extra
+
+    def tangents(self, q, sigma, frozen_load=False):
+        """Element tangents (b, 5, 5) of this process's bonds at q and the values of the
+        load coupling entries (``pattern.extra_slot``; None when there are none)."""
+        x, period = self.unpack(q)
+        return self._tangents(x, period, sigma, frozen_load)
+
+    def jacobian_rows(self, x, period, sigma, frozen_load=False, diag_shift=0.0) -> np.ndarray:
+        """CSR values (``pattern``) of the Jacobian's rows [lo, hi).
+
+        frozen_load : leave out the load coupling dR/dL = −σ/n_top (F = σL held fixed)
+        diag_shift  : added to every diagonal entry
+        """
+        with event("kernels"):
+            ke, extra = self._tangents(x, period, sigma, frozen_load)
+        with event("assembly"):
+            return self.pattern.values(ke, extra, diag_shift)
+
+    # -- full vectors (the same on every process) ----------------------------------------
+    def residual(self, q, sigma) -> np.ndarray:
+        """R(q) at load σ, the full vector (ndof,)."""
+        x, period = self.unpack(q)
+        r = self.residual_rows(x, period, sigma)
+        return r if self.partition is None else self.partition.allgather(r)
+
+    def jacobian_values(self, q, sigma, frozen_load=False, diag_shift=0.0) -> np.ndarray:
+        """CSR values of this process's rows of the Jacobian at q (see :meth:`jacobian_rows`)."""
+        x, period = self.unpack(q)
+        return self.jacobian_rows(x, period, sigma, frozen_load, diag_shift)
+
+    def diag_mean(self, data) -> float:
+        """Mean |diagonal| of the matrix with CSR values ``data`` (over every process)."""
+        d = data[self.pattern.diag_slot]
+        if self.partition is None:
+            return float(np.mean(np.abs(d))) if len(d) else 0.0
+        return self.partition.allsum(float(np.abs(d).sum())) / self.ndof if self.ndof else 0.0
+
+    def energy(self, q) -> float:
+        """Elastic energy U (c0 ax) of the state q."""
+        x, period = self.unpack(q)
+        _, d, _ = geometry(x, period, self.bi, self.bj, self.bs)
+        return float(energy(d, self.bd0, self.c0).sum())
+
+    def potential(self, q, force) -> float:
+        """Dead-load potential U − F ȳ_top (F frozen), the merit of the descent path."""
+        x, _ = self.unpack(q)
+        pot = self.energy(q)
+        if self.control == "stress":
+            pot -= force * float(x[self.top, 1].mean())
+        return pot
+
+    def particle_forces(self, x, period):
+        """Internal forces on every particle (n, 2) (c0) and ∂U/∂L, for the active bonds."""
+        _, d, n = geometry(x, period, self.bi, self.bj, self.bs)
+        fe = element_forces(n, axial_force(d, self.bd0, self.c0), self.bs)
+        npart = self.specimen.n
+        ends = np.concatenate([self.bi, self.bj])
+        fx = np.bincount(ends, weights=np.concatenate([fe[:, 0], fe[:, 2]]), minlength=npart)
+        fy = np.bincount(ends, weights=np.concatenate([fe[:, 1], fe[:, 3]]), minlength=npart)
+        return np.column_stack([fx, fy]), float(fe[:, 4].sum())

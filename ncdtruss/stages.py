@@ -1,0 +1,101 @@
+"""The two stages of an increment (the paper's section 3.2), as functions of a run state.
+
+* :func:`solve_at` — stage one: the elastic equilibrium of the frozen bond set at a load
+  (Newton through the live topology's PETSc solver);
+* :func:`update_bonds` — stage two: the attach–detach update with the positions held.
+
+``run`` is the :class:`~ncdtruss.driver.Run` (the specimen, the configuration, the control
+strategy, the live topology); ``st`` its :class:`~ncdtruss.state.RunState`.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ._petsc import event
+from .attach_detach import update
+from .element import geometry
+from .outcomes import MECHANISM, RUNAWAY, SOLVER_FAILURE
+from .state import RunEnded
+
+SNES_DIVERGED_FNORM_NAN = -4
+
+
+def solve_at(run, st, load) -> bool:
+    """Equilibrium of the frozen bond set at ``load``; True when found. On failure the
+    state is as it was; a state with no load path or a non-finite residual ends the run."""
+    saved = st.x.copy(), st.period, st.load
+    control = run.control
+    control.apply(st, run.topology.problem, load)
+    problem, solver = run.topology.get(st)
+    if control.needs_load_path and not problem.top_loaded:
+        no_load_path(run, st, problem, load)
+    q0 = problem.pack(st.x, st.period)
+    q, ok, reason, its = solver.solve(q0, control.sigma(load))
+    st.newton_its = its
+    st.newton_total += its
+    if ok:
+        st.x, st.period = problem.unpack(q)
+        return True
+    st.x, st.period = saved[0], saved[1]
+    control.apply(st, problem, saved[2])
+    st.load = saved[2]
+    if reason == SNES_DIVERGED_FNORM_NAN and not np.isfinite(problem.residual(q0, control.sigma(load))).all():
+        raise RunEnded(SOLVER_FAILURE, f"non-finite residual (NaN/Inf) in the state at load {load:.6g}"
+                                       f"{nonfinite_where(st)}")
+    return False
+
+
+def no_load_path(run, st, problem, load):
+    """A top-row particle with no bond path to the bottom cannot carry its share of the
+    load: at the start that is a mechanism; once loaded, the specimen has come apart (the
+    dead load accelerates it away), so the flow does not stop: runaway."""
+    top = run.specimen.top
+    lost = top[~problem.dm.active[top]]
+    if not st.records:
+        raise RunEnded(MECHANISM, f"top-row particle {lost[0]} has no load path to the bottom (load {load:.6g})")
+    raise RunEnded(RUNAWAY, f"separation at sigma22 = {run.control.sigma(load):.6g}: top-row particle "
+                            f"{lost[0]} lost its load path to the bottom")
+
+
+def nonfinite_where(st) -> str:
+    """Where a non-finite value comes from, for the failure message."""
+    bad = np.flatnonzero(~np.isfinite(st.x).all(axis=1))
+    if len(bad):
+        return f": particle {bad[0]} has a non-finite position"
+    b = st.bonds
+    _, d, _ = geometry(st.x, st.period, b.i, b.j, b.shift)
+    z = np.flatnonzero(~(d > 0) | ~(b.d0 > 0))
+    if len(z):
+        k = z[0]
+        return f": bond ({b.i[k]}, {b.j[k]}, shift {b.shift[k]}) has length {d[k]:.3g}, rest length {b.d0[k]:.3g}"
+    return ""
+
+
+def update_bonds(run, st) -> bool:
+    """Apply the attach and detach rules at the current positions; True if the bond set
+    changed (the live topology is then dropped). Events go to the log with the index of
+    the last recorded state and the current avalanche id."""
+    problem, _ = run.topology.get(st)
+    state = len(st.records) - 1
+    with event("rules"):
+        up = update(st.x, st.period, st.bonds, problem.dm.active_bonds, run.radius, run.detach_strain, run.c0,
+                    max(state, 0), st.blocked, run.reattach, candidates=run.verlet)
+    st.blocked = up.blocked
+    st.last_detached = len(up.detached) > 0
+    st.bonds = up.bonds  # (unchanged: rattler rest lengths may have followed)
+    if not up.changed:
+        return False
+    if st.new_avalanche:
+        st.avalanche += 1
+        st.new_avalanche = False
+    st.detachments += len(up.detached)
+    st.attachments += len(up.attached)
+    st.e_det += up.detached_energy
+    for kind, b, d in ((0, up.detached, up.detached_length), (1, up.attached, up.attached.d0)):
+        if len(b):
+            (st.detached_since if kind == 0 else st.attached_since).append(b)
+            m = len(b)
+            st.events.append((np.full(m, state), np.full(m, st.load), np.full(m, kind, int), b.i, b.j, b.shift,
+                              d, b.d0, np.full(m, st.avalanche)))
+    run.topology.drop(st)
+    return True

@@ -1,0 +1,78 @@
+"""The live topology of a run: the problem and the PETSc solver of the current bond set.
+
+Built on first use after the bond set changed, at the positions of that moment (the DOF
+map's rigidity test depends on them; the state records where, so that a restarted run
+rebuilds the same map), and destroyed when the next update changes the bond set.
+"""
+from __future__ import annotations
+
+from ._petsc import event
+from .newton import PREFIX, NewtonSolver
+from .problem import TrussProblem
+
+
+def build(specimen, bonds, x, period, control="stress", c0=1.0, prefix=PREFIX, linear="auto",
+          direct_max_dofs=30000, comm=None):
+    """(problem, solver) of ``bonds`` at positions ``x`` (n, 2) and period L; the problem's
+    rows are split over ``comm`` when it has several processes."""
+    partition = None
+    distributed = comm is not None and comm.getSize() > 1
+    if distributed:
+        from .distributed import Partition
+
+        partition = Partition.factory(comm)
+    with event("topology"):
+        problem = TrussProblem(specimen, bonds, x, period, control, c0, partition)
+        solver = NewtonSolver(problem, prefix, linear, direct_max_dofs, comm if distributed else None)
+    if distributed:
+        from .distributed import check_replicated
+
+        check_replicated(comm, bonds, specimen.n, problem.ndof)
+    return problem, solver
+
+
+class LiveTopology:
+    """The cache of one run's current (problem, solver); see the module docstring.
+
+    specimen, control (name), c0 : of the run
+    solver_cfg : the run's ``[solver]`` configuration (linear, direct_max_dofs)
+    comm       : PETSc communicator of a distributed specimen, or None
+    """
+
+    def __init__(self, specimen, control, c0, solver_cfg, comm=None):
+        self.specimen = specimen
+        self.control = control
+        self.c0 = c0
+        self.linear = solver_cfg.linear
+        self.direct_max_dofs = solver_cfg.direct_max_dofs
+        self.comm = comm
+        self.problem = self.solver = None
+
+    def get(self, st):
+        """(problem, solver) of ``st``'s bond set, built at ``st.x`` if there is none."""
+        if self.problem is None:
+            st.topology_x, st.topology_period = st.x.copy(), st.period
+            self._build(st.bonds, st.x, st.period)
+        return self.problem, self.solver
+
+    def _build(self, bonds, x, period):
+        self.problem, self.solver = build(self.specimen, bonds, x, period, self.control, self.c0,
+                                          linear=self.linear, direct_max_dofs=self.direct_max_dofs, comm=self.comm)
+
+    def restore(self, st, control):
+        """Rebuild the topology ``st`` had (at ``st.topology_x``) after a restart."""
+        if st.topology_x is None:
+            return
+        self._build(st.bonds, st.topology_x, st.topology_period)
+        control.sync(st, self.problem)
+
+    def drop(self, st):
+        """The bond set changed: destroy the topology (counting a MUMPS fallback)."""
+        if self.solver is not None:
+            st.linear_fallbacks += int(self.solver.fell_back)
+            self.solver.destroy()
+        self.problem = self.solver = None
+        st.topology_x = None
+
+    def fell_back(self) -> int:
+        return int(self.solver is not None and self.solver.fell_back)
