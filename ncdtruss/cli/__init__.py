@@ -19,7 +19,7 @@ import sys
 from ..errors import InputError
 from ..outcomes import EXIT_BAD_INPUT
 
-COMMANDS = ("run", "ensemble", "paper", "render", "plot")
+COMMANDS = ("run", "ensemble", "paper", "render", "plot", "export")
 OWN_SHORT = {"-o", "-h", "-q"}
 
 
