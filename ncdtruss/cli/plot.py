@@ -9,7 +9,10 @@ from ..io.plots import FIGURES
 def add_parser(sub):
     p = sub.add_parser(
         "plot", help="plot a run's stress-strain curve, bond counts and energy budget (PNGs)",
-        description="Plot the records of a run (records.csv) with matplotlib: " + ", ".join(FIGURES) + ".",
+        description="Plot the records of a run (records.csv) with matplotlib: " + ", ".join(FIGURES) + ".\n"
+                    "Loading and unloading branches are told apart and the load reversal is marked; the\n"
+                    "title names the specimen, lambda, seed, scheme and control, read from the run's\n"
+                    "config.toml (else summary.json; without either the figures have no title).",
         epilog="example:\n  ncdtruss plot output/demo            # -> output/demo/plots/*.png",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory holding records.csv")
