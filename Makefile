@@ -1,6 +1,7 @@
 # ncdtruss: everything a fresh Debian 12 machine needs, installed on demand.
 #   make demo   - set up, then run one lambda = 0.5 specimen through the default cycle
 #   make test   - set up, then run the test suite
+#   make test-paraview - open a fresh series in Debian's ParaView and check it (tests/paraview/)
 # Every target is idempotent: a second call only checks and goes straight to work.
 
 SHELL      := /bin/bash
@@ -14,12 +15,13 @@ export OMPI_ALLOW_RUN_AS_ROOT ?= 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM ?= 1
 export OMPI_MCA_rmaps_base_oversubscribe ?= 1
 
-.PHONY: demo test test-slow stress paper bench bench-quick bench-accuracy setup petsc clean distclean help
+.PHONY: demo test test-slow test-paraview stress paper bench bench-quick bench-accuracy setup petsc clean distclean help
 
 help:
 	@echo "make demo      run the default specimen (output/demo/)"
 	@echo "make test      run the test suite (< 10 min)"
 	@echo "make test-slow run the long convergence studies too"
+	@echo "make test-paraview  write a series of the demo, open it in ParaView with every reader and check it (~1 min)"
 	@echo "make stress    fuzz 2 x NCD_FUZZ_EXAMPLES (1000) random specimens, 1-3 hours here, and print the summary"
 	@echo "make paper     regenerate the paper's Figs 5-8 and docs/results.md (200 specimens per lambda)"
 	@echo "make bench     speed and scale benchmarks: profile, throughput, scaling to 10^6 particles (~1 h)"
@@ -35,6 +37,21 @@ test: setup
 
 test-slow: setup
 	$(PY) -m pytest -q -m slow
+
+# ParaView on a fresh series of the demo specimen (20 increments per branch: still with
+# detachments, attachments and seam bonds): every reader at every state, the steps of
+# docs/visualization.md, a screenshot in $(PV_DIR)/. Debian's ParaView renders only with an
+# X display (--force-offscreen-rendering segfaults, pvbatch aborts), hence xvfb-run.
+PV_DIR ?= output/paraview
+test-paraview: setup
+	@if ! command -v pvpython >/dev/null || ! command -v xvfb-run >/dev/null || ! command -v xauth >/dev/null; then \
+	    echo "pvpython or xvfb-run missing: installing Debian's paraview xvfb xauth"; \
+	    export DEBIAN_FRONTEND=noninteractive; \
+	    apt-get update -qq && apt-get install -y -qq paraview xvfb xauth >/dev/null; \
+	fi
+	rm -rf $(PV_DIR)
+	$(VENV)/bin/ncdtruss run --write vtu,xdmf --set load.increments=20 --no-progress -o $(PV_DIR)
+	xvfb-run -a pvpython tests/paraview/check_series.py $(PV_DIR)
 
 paper: setup
 	$(VENV)/bin/ncdtruss paper --jobs 2 --docs -o output/paper
@@ -70,6 +87,25 @@ bench-quick: setup
 	$(PY) benchmarks/scaling.py --quick
 
 setup: $(STAMP)
+	@$(MPL_TOOLKITS_FIX)
+
+# The venv sees the system site-packages, and so runs their .pth files at start-up.
+# Debian's python3-matplotlib (pulled in by python3-paraview, for instance) has one,
+# matplotlib-3.6.3-nspkg.pth, that puts its own mpl_toolkits into sys.modules before any
+# import; the venv's matplotlib then found Debian's mpl_toolkits.mplot3d, which does not
+# import against it, and every `ncdtruss plot`/`render` warned "Unable to import Axes3D".
+# The venv's site-packages are processed first: a .pth there imports the venv's own
+# mpl_toolkits (a namespace package) before Debian's, which then only appends its
+# directory behind the venv's. Written on every `make setup` if missing.
+MPL_PTH = ncdtruss-mpl-toolkits.pth
+MPL_TOOLKITS_FIX = sp=$$($(PY) -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])'); \
+	if [ ! -e "$$sp/$(MPL_PTH)" ]; then \
+	    printf '%s\n' "\# Written by ncdtruss's make setup (see its Makefile): the venv's mpl_toolkits first, so" \
+	        "\# that Debian's matplotlib-*-nspkg.pth (python3-matplotlib) does not shadow it." \
+	        'import importlib.util; importlib.util.find_spec("mpl_toolkits") is None or __import__("mpl_toolkits")' \
+	        > "$$sp/$(MPL_PTH)"; \
+	    echo "matplotlib: $$sp/$(MPL_PTH) written (the venv's mpl_toolkits before Debian's)"; \
+	fi
 
 # petsc4py: use whatever the system Python can already import (Debian's, a
 # pip or conda build on the path); otherwise install Debian's packages.
