@@ -87,28 +87,22 @@ def get_petsc():
 
 def parse_petsc_args(argv):
     """``['-a', '1', '-b']`` -> ``{'a': '1', 'b': ''}`` (option names without dash)."""
+    from .config import is_number  # (here: this file also runs alone, see the end)
+
     out = {}
     i = 0
     argv = list(argv)
     while i < len(argv):
         tok = argv[i]
-        if tok.startswith("-") and not _is_number(tok):
+        if tok.startswith("-") and not is_number(tok):
             name = tok.lstrip("-")
             val = ""
-            if i + 1 < len(argv) and (not argv[i + 1].startswith("-") or _is_number(argv[i + 1])):
+            if i + 1 < len(argv) and (not argv[i + 1].startswith("-") or is_number(argv[i + 1])):
                 val = argv[i + 1]
                 i += 1
             out[name] = val
         i += 1
     return out
-
-
-def _is_number(s):
-    try:
-        float(s)
-        return True
-    except ValueError:
-        return False
 
 
 class options_defaults:

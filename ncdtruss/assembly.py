@@ -64,93 +64,15 @@ class Pattern:
         self = cls.__new__(cls)
         self.ndof = ndof = int(ndof)
         self.edof = edof
-        n = len(gdof)
-        b = len(bi)
-        has0, has1 = gdof[:, 0] >= 0, gdof[:, 1] >= 0
-        nv = has0.astype(np.int64) + has1
-        nodes = np.flatnonzero(nv > 0)
-        # node pairs (i, j), (j, i) of every bond and (p, p) of every particle with DOFs
-        pi = np.concatenate([bi, bj, nodes])
-        pj = np.concatenate([bj, bi, nodes])
-        uniq, inv = np.unique(pi * n + pj, return_inverse=True)
-        nr, nc = uniq // n, uniq % n
-        nptr = np.concatenate([[0], np.cumsum(np.bincount(nr, minlength=n))])
-        w = nv[nc]                                   # DOF columns of each node entry
-        cw = np.concatenate([[0], np.cumsum(w)])
-        off = cw[:-1] - cw[nptr[nr]]                 # first column of the entry in its row
-        width = cw[nptr[1:]] - cw[nptr[:-1]]         # particle columns of each node row
-        # which particles' rows carry a period column (symmetric structure)
-        has_l = np.zeros(n, bool)
-        node_of = np.full(ndof, -1, np.int64)
-        for c in (0, 1):
-            ok = gdof[:, c] >= 0
-            node_of[gdof[ok, c]] = np.flatnonzero(ok)
         extra = np.zeros((0, 2), np.int64) if extra is None else np.asarray(extra, np.int64).reshape(-1, 2)
-        if ldof >= 0:
-            seam = edof[:, 4] >= 0
-            has_l[bi[seam]] = True
-            has_l[bj[seam]] = True
-            has_l[node_of[extra[(extra[:, 1] == ldof) & (extra[:, 0] != ldof), 0]]] = True
-            has_l[node_of[extra[(extra[:, 0] == ldof) & (extra[:, 1] != ldof), 1]]] = True
-            has_l &= nv > 0
-        # the columns of every node entry, in order
-        first = np.where(has0[nc], gdof[nc, 0], gdof[nc, 1])
-        cn = np.empty(int(cw[-1]), np.int64)
-        cn[cw[:-1][w >= 1]] = first[w >= 1]
-        cn[cw[:-1][w == 2] + 1] = gdof[nc[w == 2], 1]
-        # DOF rows: the particle columns of its node row, then the period's
-        nfree = ndof - (1 if ldof >= 0 else 0)
-        prow = node_of[:nfree]
-        lens = np.empty(ndof, np.int64)
-        lens[:nfree] = width[prow] + has_l[prow]
-        lcols = np.empty(0, np.int64)
-        if ldof >= 0:
-            lp = np.flatnonzero(has_l)
-            lcols = np.sort(gdof[lp][gdof[lp] >= 0])
-            lens[ldof] = len(lcols) + 1
-        self.indptr = np.concatenate([[0], np.cumsum(lens)])
-        self.nnz = nnz = int(self.indptr[-1])
-        rows = np.repeat(np.arange(ndof, dtype=np.int64), lens)
-        t = np.arange(nnz, dtype=np.int64) - self.indptr[rows]
-        cols = np.empty(nnz, np.int64)
-        pe = slice(0, int(self.indptr[nfree]))
-        rp = prow[rows[pe]]
-        tp = t[pe]
-        inrow = tp < width[rp]
-        src = cw[nptr[rp]] + tp
-        cols[pe] = np.where(inrow, cn[np.minimum(src, len(cn) - 1)] if len(cn) else 0, ldof)
-        if ldof >= 0:
-            cols[self.indptr[ldof]:] = np.concatenate([lcols, [ldof]])
-        self.rows, self.cols = rows, cols
-
-        # element entries: e_pq for the four particle blocks
-        e_ij, e_ji = inv[:b], inv[b:2 * b]
-        e_pp = np.full(n, -1, np.int64)
-        e_pp[nodes] = inv[2 * b:]
-        # slot = row start + the column block's offset in the row + the coordinate
-        # within the block, by broadcasting over the four particle blocks of a bond
-        off4 = off[np.stack([e_pp[bi], e_ij, e_ji, e_pp[bj]], axis=1)].reshape(b, 2, 2)
-        off4 = np.repeat(np.repeat(off4, 2, axis=1), 2, axis=2)
-        cshift = np.zeros((b, 4), np.int64)
-        cshift[:, 1] = has0[bi]
-        cshift[:, 3] = has0[bj]
-        S = np.empty((b, 5, 5), np.int64)
-        S[:, :4, :4] = self.indptr[edof[:, :4]][:, :, None] + off4 + cshift[:, None, :]
-        S[:, :4, 4] = self.indptr[edof[:, :4] + 1] - 1        # period column: last in the row
-        if ldof >= 0:
-            S[:, 4, :4] = self.indptr[ldof] + np.searchsorted(lcols, edof[:, :4])
-            S[:, 4, 4] = self.indptr[ldof + 1] - 1
-        ve = edof >= 0
-        self.valid = np.flatnonzero((ve[:, :, None] & ve[:, None, :]).ravel())
-        self.slot = S.reshape(-1)[self.valid]
-        dg = np.empty(ndof, np.int64)
-        r = np.arange(nfree)
-        dg[:nfree] = self.indptr[r] + off[e_pp[prow]] + ((gdof[prow, 1] == r) & has0[prow])
-        if ldof >= 0:
-            dg[ldof] = self.indptr[ldof + 1] - 1
-        self.diag_slot = dg
+        g = _NodeGraph(bi, bj, gdof, ndof, ldof)
+        has_l, lcols = g.period_columns(edof, extra)
+        self.indptr, self.rows, self.cols = g.layout(has_l, lcols)
+        self.nnz = int(self.indptr[-1])
+        self.valid, self.slot = g.element_slots(edof, self.indptr, lcols)
+        self.diag_slot = g.diagonal_slots(self.indptr)
         if len(extra):
-            key = rows * ndof + cols
+            key = self.rows * ndof + self.cols
             self.extra_slot = np.searchsorted(key, extra[:, 0] * ndof + extra[:, 1])
         else:
             self.extra_slot = np.zeros(0, np.int64)
@@ -185,6 +107,111 @@ class Pattern:
         from scipy.sparse import csr_matrix
 
         return csr_matrix((data, self.cols, self.indptr), shape=(self.ndof, self.ndof))
+
+
+class _NodeGraph:
+    """The particle graph of a bond set and the CSR layout of its 2 × 2 blocks (the work
+    of :meth:`Pattern.from_bonds`). Node entries (p, q) are the particle pairs of the
+    bonds both ways and every particle with DOFs with itself, sorted by (p, q)."""
+
+    def __init__(self, bi, bj, gdof, ndof, ldof):
+        self.bi, self.bj, self.gdof, self.ndof, self.ldof = bi, bj, gdof, ndof, ldof
+        n = self.n = len(gdof)
+        self.b = len(bi)
+        self.has0, self.has1 = gdof[:, 0] >= 0, gdof[:, 1] >= 0
+        self.nv = self.has0.astype(np.int64) + self.has1          # DOFs per particle
+        self.nodes = np.flatnonzero(self.nv > 0)
+        pi = np.concatenate([bi, bj, self.nodes])
+        pj = np.concatenate([bj, bi, self.nodes])
+        uniq, self.inv = np.unique(pi * n + pj, return_inverse=True)
+        self.nr, self.nc = uniq // n, uniq % n
+        self.nptr = np.concatenate([[0], np.cumsum(np.bincount(self.nr, minlength=n))])
+        self.w = self.nv[self.nc]                                  # DOF columns of each node entry
+        self.cw = np.concatenate([[0], np.cumsum(self.w)])
+        self.off = self.cw[:-1] - self.cw[self.nptr[self.nr]]      # first column of the entry in its row
+        self.width = self.cw[self.nptr[1:]] - self.cw[self.nptr[:-1]]  # particle columns of each node row
+        self.node_of = np.full(ndof, -1, np.int64)
+        for c in (0, 1):
+            ok = gdof[:, c] >= 0
+            self.node_of[gdof[ok, c]] = np.flatnonzero(ok)
+        self.nfree = ndof - (1 if ldof >= 0 else 0)
+        self.prow = self.node_of[: self.nfree]                     # particle of each particle DOF row
+
+    def period_columns(self, edof, extra):
+        """Which particles' rows carry a period column (the structure is symmetric), and
+        the sorted particle columns of the period's row."""
+        has_l = np.zeros(self.n, bool)
+        lcols = np.empty(0, np.int64)
+        ldof = self.ldof
+        if ldof >= 0:
+            seam = edof[:, 4] >= 0
+            has_l[self.bi[seam]] = True
+            has_l[self.bj[seam]] = True
+            has_l[self.node_of[extra[(extra[:, 1] == ldof) & (extra[:, 0] != ldof), 0]]] = True
+            has_l[self.node_of[extra[(extra[:, 0] == ldof) & (extra[:, 1] != ldof), 1]]] = True
+            has_l &= self.nv > 0
+            lp = np.flatnonzero(has_l)
+            lcols = np.sort(self.gdof[lp][self.gdof[lp] >= 0])
+        return has_l, lcols
+
+    def layout(self, has_l, lcols):
+        """(indptr, rows, cols) of the CSR pattern: each DOF row holds the particle columns
+        of its node row, then the period's."""
+        gdof, nc, w, cw, ldof, ndof = self.gdof, self.nc, self.w, self.cw, self.ldof, self.ndof
+        first = np.where(self.has0[nc], gdof[nc, 0], gdof[nc, 1])
+        cn = np.empty(int(cw[-1]), np.int64)                       # the columns of every node entry
+        cn[cw[:-1][w >= 1]] = first[w >= 1]
+        cn[cw[:-1][w == 2] + 1] = gdof[nc[w == 2], 1]
+        lens = np.empty(ndof, np.int64)
+        lens[: self.nfree] = self.width[self.prow] + has_l[self.prow]
+        if ldof >= 0:
+            lens[ldof] = len(lcols) + 1
+        indptr = np.concatenate([[0], np.cumsum(lens)])
+        nnz = int(indptr[-1])
+        rows = np.repeat(np.arange(ndof, dtype=np.int64), lens)
+        t = np.arange(nnz, dtype=np.int64) - indptr[rows]
+        cols = np.empty(nnz, np.int64)
+        pe = slice(0, int(indptr[self.nfree]))
+        rp = self.prow[rows[pe]]
+        tp = t[pe]
+        src = cw[self.nptr[rp]] + tp
+        cols[pe] = np.where(tp < self.width[rp], cn[np.minimum(src, len(cn) - 1)] if len(cn) else 0, ldof)
+        if ldof >= 0:
+            cols[indptr[ldof]:] = np.concatenate([lcols, [ldof]])
+        return indptr, rows, cols
+
+    def element_slots(self, edof, indptr, lcols):
+        """(valid, slot): the flat indices of the element entries (b, 5, 5) that land in
+        the matrix and their CSR slots — row start + the column block's offset in the row
+        + the coordinate within the block, broadcast over the four particle blocks."""
+        b, bi, bj, inv, ldof = self.b, self.bi, self.bj, self.inv, self.ldof
+        e_ij, e_ji = inv[:b], inv[b:2 * b]
+        self.e_pp = e_pp = np.full(self.n, -1, np.int64)
+        e_pp[self.nodes] = inv[2 * b:]
+        off4 = self.off[np.stack([e_pp[bi], e_ij, e_ji, e_pp[bj]], axis=1)].reshape(b, 2, 2)
+        off4 = np.repeat(np.repeat(off4, 2, axis=1), 2, axis=2)
+        cshift = np.zeros((b, 4), np.int64)
+        cshift[:, 1] = self.has0[bi]
+        cshift[:, 3] = self.has0[bj]
+        S = np.empty((b, 5, 5), np.int64)
+        S[:, :4, :4] = indptr[edof[:, :4]][:, :, None] + off4 + cshift[:, None, :]
+        S[:, :4, 4] = indptr[edof[:, :4] + 1] - 1        # period column: last in the row
+        if ldof >= 0:
+            S[:, 4, :4] = indptr[ldof] + np.searchsorted(lcols, edof[:, :4])
+            S[:, 4, 4] = indptr[ldof + 1] - 1
+        ve = edof >= 0
+        valid = np.flatnonzero((ve[:, :, None] & ve[:, None, :]).ravel())
+        return valid, S.reshape(-1)[valid]
+
+    def diagonal_slots(self, indptr):
+        """The CSR slot of every diagonal entry (after :meth:`element_slots`)."""
+        prow, nfree, ldof = self.prow, self.nfree, self.ldof
+        dg = np.empty(self.ndof, np.int64)
+        r = np.arange(nfree)
+        dg[:nfree] = indptr[r] + self.off[self.e_pp[prow]] + ((self.gdof[prow, 1] == r) & self.has0[prow])
+        if ldof >= 0:
+            dg[ldof] = indptr[ldof + 1] - 1
+        return dg
 
 
 class PetscMatrix:

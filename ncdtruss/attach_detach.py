@@ -21,7 +21,6 @@ import numpy as np
 from .bonds import Bonds, pair_keys, pairs_within
 from .element import energy, geometry
 
-REATTACH_RULES = ("immediate", "after_leaving")
 
 
 @dataclass

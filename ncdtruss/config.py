@@ -189,6 +189,15 @@ def _toml_value(v):
     return str(v)
 
 
+def is_number(text) -> bool:
+    """Whether ``text`` reads as a number (for telling values from options and headers)."""
+    try:
+        float(text)
+        return True
+    except ValueError:
+        return False
+
+
 def _check(ok, key, value, allowed):
     if not ok:
         raise InputError(f"{key} = {value!r} is not allowed: expected {allowed}")

@@ -4,7 +4,3 @@ the CLI prints its message and exits with status 2, never a traceback."""
 
 class InputError(ValueError):
     """Bad input; the message names the key or file and what is allowed."""
-
-
-class SolverFailure(RuntimeError):
-    """No equilibrium could be found although nothing showed a runaway."""

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .config import is_number
 from .errors import InputError
 
 
@@ -140,43 +141,7 @@ def read_positions(path: str, nx: int | None = None, ny: int | None = None, ax: 
         pos, lines = _read_csv(path)
     else:
         raise InputError(f"positions file {path!r}: unknown format {ext!r}; use .csv or .npz")
-    if len(pos) == 0:
-        raise InputError(f"positions file {path!r}: no particles")
-    bad = ~np.isfinite(pos).all(axis=1)
-    if bad.any():
-        k = int(np.flatnonzero(bad)[0])
-        where = f"line {lines[k]}" if lines is not None else f"row {k}"
-        raise InputError(f"positions file {path!r}, {where}: position is not a finite number")
-    ci = np.floor(pos[:, 0] / ax).astype(np.int64)
-    cj = np.floor(pos[:, 1] / ay).astype(np.int64)
-    if ci.min() < 0 or cj.min() < 0:
-        k = int(np.flatnonzero((ci < 0) | (cj < 0))[0])
-        where = f"line {lines[k]}" if lines is not None else f"row {k}"
-        raise InputError(f"positions file {path!r}, {where}: negative coordinates; cells start at (0, 0)")
-    nx = int(ci.max()) + 1 if nx is None else int(nx)
-    ny = int(cj.max()) + 1 if ny is None else int(ny)
-    outside = (ci >= nx) | (cj >= ny)
-    if outside.any():
-        k = int(np.flatnonzero(outside)[0])
-        where = f"line {lines[k]}" if lines is not None else f"row {k}"
-        raise InputError(f"positions file {path!r}, {where}: particle outside the {nx} x {ny} grid of cells")
-    flat = cj * nx + ci
-    order = np.argsort(flat, kind="stable")
-    dup = np.flatnonzero(np.diff(flat[order]) == 0)
-    if dup.size:
-        a, b = order[dup[0]], order[dup[0] + 1]
-        wa = f"line {lines[a]}" if lines is not None else f"row {a}"
-        wb = f"line {lines[b]}" if lines is not None else f"row {b}"
-        raise InputError(
-            f"positions file {path!r}: {wa} and {wb} are both in cell ({ci[a]}, {cj[a]}); "
-            "the model needs exactly one particle per cell"
-        )
-    if len(pos) != nx * ny:
-        missing = np.setdiff1d(np.arange(nx * ny), flat)[0]
-        raise InputError(
-            f"positions file {path!r}: {len(pos)} particles for {nx} x {ny} = {nx * ny} cells; "
-            f"cell ({missing % nx}, {missing // nx}) is empty"
-        )
+    ci, cj, nx, ny, order = _cells(path, pos, lines, nx, ny, ax, ay)
     if min_distance > 0:
         a, b, d = close_pairs(pos, nx * ax, min_distance)
         if len(a):
@@ -193,6 +158,48 @@ def read_positions(path: str, nx: int | None = None, ny: int | None = None, ax: 
     return Specimen(pos, cell, nx, ny, float(ax), float(ay))
 
 
+def _cells(path, pos, lines, nx, ny, ax, ay):
+    """The cell (ci, cj) of every particle, the grid (nx, ny) and the row-by-row order
+    of the particles; an error naming the line (or row) when the positions do not put
+    exactly one particle in every cell of the grid."""
+    def where(k):
+        return f"line {lines[k]}" if lines is not None else f"row {k}"
+
+    if len(pos) == 0:
+        raise InputError(f"positions file {path!r}: no particles")
+    bad = ~np.isfinite(pos).all(axis=1)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise InputError(f"positions file {path!r}, {where(k)}: position is not a finite number")
+    ci = np.floor(pos[:, 0] / ax).astype(np.int64)
+    cj = np.floor(pos[:, 1] / ay).astype(np.int64)
+    if ci.min() < 0 or cj.min() < 0:
+        k = int(np.flatnonzero((ci < 0) | (cj < 0))[0])
+        raise InputError(f"positions file {path!r}, {where(k)}: negative coordinates; cells start at (0, 0)")
+    nx = int(ci.max()) + 1 if nx is None else int(nx)
+    ny = int(cj.max()) + 1 if ny is None else int(ny)
+    outside = (ci >= nx) | (cj >= ny)
+    if outside.any():
+        k = int(np.flatnonzero(outside)[0])
+        raise InputError(f"positions file {path!r}, {where(k)}: particle outside the {nx} x {ny} grid of cells")
+    flat = cj * nx + ci
+    order = np.argsort(flat, kind="stable")
+    dup = np.flatnonzero(np.diff(flat[order]) == 0)
+    if dup.size:
+        a, b = order[dup[0]], order[dup[0] + 1]
+        raise InputError(
+            f"positions file {path!r}: {where(a)} and {where(b)} are both in cell ({ci[a]}, {cj[a]}); "
+            "the model needs exactly one particle per cell"
+        )
+    if len(pos) != nx * ny:
+        missing = np.setdiff1d(np.arange(nx * ny), flat)[0]
+        raise InputError(
+            f"positions file {path!r}: {len(pos)} particles for {nx} x {ny} = {nx * ny} cells; "
+            f"cell ({missing % nx}, {missing // nx}) is empty"
+        )
+    return ci, cj, nx, ny, order
+
+
 def _read_csv(path):
     rows, lines = [], []
     with open(path, newline="") as fh:
@@ -202,7 +209,7 @@ def _read_csv(path):
             if not rec or rec[0].lstrip().startswith("#"):
                 continue
             rec = [r.strip() for r in rec]
-            if header is None and not _numeric(rec[0]):
+            if header is None and not is_number(rec[0]):
                 header = [h.lower() for h in rec]
                 if "x" not in header or "y" not in header:
                     raise InputError(
@@ -223,14 +230,6 @@ def _read_csv(path):
                 raise InputError(f"positions file {path!r}, line {lineno}: {rec!r} is not a pair of numbers") from None
             lines.append(lineno)
     return np.array(rows, dtype=float).reshape(-1, 2), lines
-
-
-def _numeric(s):
-    try:
-        float(s)
-        return True
-    except ValueError:
-        return False
 
 
 def write_positions(path: str, specimen: Specimen) -> None:

@@ -171,3 +171,31 @@ def test_factorization_and_amg_hierarchy_are_reused_while_the_topology_lives(tmp
         # the interpolation: built once, the moduli's solve shares Newton's KSP
         assert counts["PCGAMGProl"] == 1
         assert counts["PCSetUp_GAMG+"] == its + 1  # Galerkin products per new matrix
+
+
+@pytest.mark.parametrize("linear", ["lu", "gamg", "mumps"])
+def test_a_run_leaves_the_petsc_options_database_as_it_found_it(linear):
+    """Defaults go on the PETSc objects (or into the database only while setFromOptions
+    reads them): a library user's options database is the same after a run."""
+    from ncdtruss import init_petsc
+    from ncdtruss.driver import Run
+
+    opts = init_petsc([]).Options()
+    opts["ncd_snes_max_it"] = 40            # a user's own option survives untouched
+    before = opts.getAll()
+    cfg = load(None, [f"solver.linear={linear}", "specimen.nx=6", "specimen.ny=6", "load.increments=4",
+                      "load.control=strain", "material.detach_strain=0.002"])
+    res = Run(cfg).run()
+    assert res.outcome == "completed" and res.summary["detachments"] > 0   # several topologies were built
+    assert opts.getAll() == before
+    opts.delValue("ncd_snes_max_it")
+
+
+def test_config_names_are_the_implemented_ones():
+    """The configuration's names of schemes and controls are the implementations' keys."""
+    from ncdtruss import config
+    from ncdtruss.control import CONTROLS
+    from ncdtruss.schemes import SCHEMES
+
+    assert set(config.SCHEMES) == set(SCHEMES)
+    assert set(config.CONTROLS) == set(CONTROLS)

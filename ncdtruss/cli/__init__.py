@@ -16,6 +16,7 @@ import argparse
 import importlib
 import sys
 
+from ..config import is_number
 from ..errors import InputError
 from ..outcomes import EXIT_BAD_INPUT
 
@@ -45,14 +46,6 @@ def split_petsc_args(argv):
             own.append(tok)
         i += 1
     return own, petsc
-
-
-def is_number(s) -> bool:
-    try:
-        float(s)
-        return True
-    except ValueError:
-        return False
 
 
 def build_parser():
