@@ -80,6 +80,11 @@ def _lengths(kind):
                 yield f"{name}.{node.name}", node.end_lineno - node.lineno + 1
 
 
+def test_no_function_is_over_80_lines():
+    long = sorted((n, k) for n, k in _lengths((ast.FunctionDef, ast.AsyncFunctionDef)) if k > MAX_FUNCTION_LINES)
+    assert not long, long
+
+
 def test_no_class_is_over_300_lines():
     long = sorted((n, k) for n, k in _lengths(ast.ClassDef) if k > MAX_CLASS_LINES)
     assert not long, long

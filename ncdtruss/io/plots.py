@@ -132,14 +132,19 @@ def title(info) -> str:
     return ",  ".join(parts)
 
 
+def _branch_of_rows(rec):
+    """The branch index of each record row (all 0 when the records have no ``branch``)."""
+    return np.asarray(rec["branch"]) if "branch" in rec else np.zeros(len(rec["state"]), int)
+
+
 def branches(rec) -> list:
     """The branches of the load history in the records: a list of dicts with ``branch``,
     ``color``, ``rows`` (a slice of the records; it starts at the previous branch's last row, so the
     curves join), ``direction`` ('loading' if it moves the load away from zero, else
     'unloading') and ``label`` (for the legend)."""
-    b = np.asarray(rec["branch"]) if "branch" in rec else np.zeros(len(rec["state"]), int)
+    b = _branch_of_rows(rec)
     load = np.asarray(rec["load"], float) if "load" in rec else np.asarray(rec["sigma22"], float)
-    ends = np.flatnonzero(np.diff(b) != 0)            # last row of each branch but the last
+    ends = reversals(rec)                             # last row of each branch but the last
     starts = np.concatenate([[0], ends + 1])
     stops = np.concatenate([ends + 1, [len(b)]])
     out = []
@@ -161,8 +166,7 @@ def branches(rec) -> list:
 def reversals(rec) -> np.ndarray:
     """Row indices of the load reversals: the last state of every branch but the last
     (for the default history 0 → peak → 0, the one state where branch 0 ends)."""
-    b = np.asarray(rec["branch"]) if "branch" in rec else np.zeros(len(rec["state"]), int)
-    return np.flatnonzero(np.diff(b) != 0)
+    return np.flatnonzero(np.diff(_branch_of_rows(rec)) != 0)
 
 
 def vfe(rec) -> float:
@@ -207,18 +211,28 @@ def _reversal_handle(rec, rev, line=False):
 
 def figures(run_dir) -> dict:
     """The figures of ``run_dir`` (see the module docstring), name → ``Figure``, not saved."""
+    rec = _records(run_dir)
+    head = title(run_info(run_dir))
+    brs = branches(rec)
+    rev = reversals(rec)
+    return {"stress_strain.png": _stress_strain_figure(rec, brs, rev, head),
+            "bonds.png": _bonds_figure(rec, brs, rev, head),
+            "energy.png": _energy_figure(rec, brs, rev, head)}
+
+
+def _legend_and_title(fig, handles, head, ncol, fontsize=None, title_size=10):
+    """The figure's legend below the axes (outside them) and the run's title ``head`` above."""
+    fig.legend(handles=handles, loc="outside lower center", ncol=ncol, frameon=False, fontsize=fontsize)
+    if head:
+        fig.suptitle(head, fontsize=title_size)
+
+
+def _stress_strain_figure(rec, brs, rev, head):
+    """σ22 against ε22 (a) and ε11 (b), one colour per branch, the reversals marked, V_f E
+    units on the right axis."""
     from matplotlib.figure import Figure
     from matplotlib.ticker import MaxNLocator
 
-    rec = _records(run_dir)
-    info = run_info(run_dir)
-    head = title(info)
-    brs = branches(rec)
-    rev = reversals(rec)
-    st = rec["state"]
-    out = {}
-
-    # σ22 against ε22 and ε11, one colour per branch, reversals marked
     fig = Figure(figsize=(11, 4.8), layout="constrained")
     axes = fig.subplots(1, 2, sharey=True)
     for ax, key, xlabel, tag in (
@@ -243,13 +257,24 @@ def figures(run_dir) -> dict:
     if np.isfinite(q) and q > 0:
         sec = axes[1].secondary_yaxis("right", functions=(lambda s, q=q: s / q, lambda v, q=q: v * q))
         sec.set_ylabel(r"$\sigma_{22}\,/\,(V_f E)$ [–]")
-    handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncol=len(handles), frameon=False)
-    if head:
-        fig.suptitle(head, fontsize=11)
-    out["stress_strain.png"] = fig
+    handles = axes[0].get_legend_handles_labels()[0]
+    _legend_and_title(fig, handles, head, ncol=len(handles), title_size=11)
+    return fig
 
-    # bonds and cumulative events against the state index
+
+def _against_state_handles(rec, brs, rev, axes):
+    """The legend of a figure against the state index: the curves of ``axes``, the branches'
+    shades and the reversals' dotted line."""
+    handles = [h for ax in axes for h in ax.get_legend_handles_labels()[0]]
+    return handles + _branch_handles(brs) + ([_reversal_handle(rec, rev, line=True)] if len(rev) else [])
+
+
+def _bonds_figure(rec, brs, rev, head):
+    """The number of bonds (top) and the cumulative detachments and attachments (bottom)
+    against the state index."""
+    from matplotlib.figure import Figure
+
+    st = rec["state"]
     fig = Figure(figsize=(8, 6.4), layout="constrained")
     top, bottom = fig.subplots(2, 1, sharex=True)
     top.plot(st, rec["bonds"], color="k", lw=1.3, label="bonds M")
@@ -261,15 +286,16 @@ def figures(run_dir) -> dict:
     for ax in (top, bottom):
         _shade_branches(ax, rec, brs)
         ax.grid(alpha=0.3)
-    handles = (top.get_legend_handles_labels()[0] + bottom.get_legend_handles_labels()[0]
-               + _branch_handles(brs) + ([_reversal_handle(rec, rev, line=True)] if len(rev) else []))
-    fig.legend(handles=handles, loc="outside lower center", ncol=3 if len(handles) > 4 else len(handles),
-               frameon=False, fontsize=9)
-    if head:
-        fig.suptitle(head, fontsize=10)
-    out["bonds.png"] = fig
+    handles = _against_state_handles(rec, brs, rev, (top, bottom))
+    _legend_and_title(fig, handles, head, ncol=3 if len(handles) > 4 else len(handles), fontsize=9)
+    return fig
 
-    # the energy budget against the state index
+
+def _energy_figure(rec, brs, rev, head):
+    """The energy budget W, U, D = W − U and E_det against the state index."""
+    from matplotlib.figure import Figure
+
+    st = rec["state"]
     fig = Figure(figsize=(8, 5.2), layout="constrained")
     ax = fig.subplots()
     for key, col, label in (("W", "#1f77b4", "W, external work"), ("U", "#ff7f0e", "U, elastic energy"),
@@ -281,13 +307,8 @@ def figures(run_dir) -> dict:
     ax.set_xlabel("state index")
     ax.set_ylabel("energy [c0 ax]")
     ax.grid(alpha=0.3)
-    handles = (ax.get_legend_handles_labels()[0] + _branch_handles(brs)
-               + ([_reversal_handle(rec, rev, line=True)] if len(rev) else []))
-    fig.legend(handles=handles, loc="outside lower center", ncol=3, frameon=False, fontsize=9)
-    if head:
-        fig.suptitle(head, fontsize=10)
-    out["energy.png"] = fig
-    return out
+    _legend_and_title(fig, _against_state_handles(rec, brs, rev, (ax,)), head, ncol=3, fontsize=9)
+    return fig
 
 
 def plot(run_dir, outdir=None, dpi=150) -> list:

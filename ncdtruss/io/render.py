@@ -113,15 +113,12 @@ def _ranges(states):
 # -- what is drawn ------------------------------------------------------------------------------
 
 def _dashes(a, b, n_dash=6, duty=0.55):
-    """Dashed segments a → b (both (m, 3)): returns points (m·n·2, 3) and VTK line cells."""
-    m = len(a)
-    t0 = np.arange(n_dash) / n_dash
-    t = np.stack([t0, t0 + duty / n_dash], axis=1).reshape(-1)          # (2 n,)
-    pts = a[:, None, :] + (b - a)[:, None, :] * t[None, :, None]         # (m, 2n, 3)
-    pts = pts.reshape(-1, 3)
-    k = m * n_dash
-    lines = np.column_stack([np.full(k, 2), 2 * np.arange(k), 2 * np.arange(k) + 1]).reshape(-1)
-    return pts, lines
+    """Dashed segments a → b (both (m, 3)), ``n_dash`` dashes each covering the fraction
+    ``duty`` of their period: returns points (m·n_dash·2, 3) and VTK line cells."""
+    t0 = np.arange(n_dash) / n_dash                                      # where each dash starts
+    starts = a[:, None, :] + (b - a)[:, None, :] * t0[None, :, None]     # (m, n_dash, 3)
+    ends = a[:, None, :] + (b - a)[:, None, :] * (t0 + duty / n_dash)[None, :, None]
+    return _segments(starts.reshape(-1, 3), ends.reshape(-1, 3))
 
 
 def _segments(a, b):
@@ -212,14 +209,14 @@ def drawn_points(mesh, magnify=1.0):
     drawn position + k L_drawn, where L_drawn = L0 + K (L − L0), L0 = L exp(−ε11)."""
     k = check_magnify(magnify)
     pts = np.array(mesh.points, dtype=float)
-    period = float(mesh.field_data["L"][0])
+    period = _value(mesh, "L")
     if k == 1.0:
         return pts, period
     if "displacement" not in mesh.point_data:
         raise InputError("--magnify needs the point field 'displacement' in the series; write it "
                          "(output.fields, empty = all) or leave --magnify at 1")
     u = np.array(mesh.point_data["displacement"], dtype=float)
-    period0 = period * float(np.exp(-float(mesh.field_data["eps11"][0])))
+    period0 = period * float(np.exp(-_value(mesh, "eps11")))
     u[:, 0] += np.asarray(mesh.point_data["ghost"], float) * (period - period0)   # an image's x0 is x0_J + k L0
     return pts + (k - 1.0) * u, period0 + k * (period - period0)
 
@@ -232,7 +229,7 @@ def detached_segments(mesh, prev, points=None, period=None, changes=None):
     i, j, s = changes.detached
     n = _particles(mesh)
     x = np.asarray(mesh.points if points is None else points)[:n]
-    period = float(mesh.field_data["L"][0]) if period is None else period
+    period = _value(mesh, "L") if period is None else period
     a = x[i]
     b = x[j].copy()
     b[:, 0] += s * period
@@ -243,14 +240,22 @@ def detached_segments(mesh, prev, points=None, period=None, changes=None):
     return np.concatenate([a, a2]), np.concatenate([b, b2])
 
 
+def _value(mesh, key, default=None):
+    """The frame's field data ``key`` (a one-value array) as a float; ``default`` when the
+    frame has none (no default: a KeyError)."""
+    fd = mesh.field_data
+    return float(fd[key][0]) if key in fd or default is None else default
+
+
 def _scalars(mesh, color):
+    """(c,) float, the value each cell of the frame is coloured by (``COLORS[color]``)."""
     name = COLORS[color][0]
     if name not in mesh.cell_data:
         raise InputError(f"the series has no cell field '{name}' needed by --color {color}; write it "
                          f"(output.fields, empty = all) or choose another --color")
     v = np.asarray(mesh.cell_data[name], dtype=float)
     if color == "age":
-        v = float(mesh.field_data["state"][0]) - v
+        v = _value(mesh, "state") - v
     return v
 
 
@@ -323,13 +328,18 @@ def layout(bounds, size, title_lines=2, legend_chars=None, title_chars=None, leg
     return Layout(tuple(size), (0.5 * (x0 + x1), cy), scale, px, lw, dot, halo, dash_lw, font, title_font)
 
 
+def _row_gap(lay):
+    """The distance (ax) from a boundary row's particles to its marks: half a dot and 2 pixels."""
+    return (0.5 * lay.dot + 2.0) / lay.px
+
+
 def load_arrows(points, top, load_sign, lay, spacing):
     """Arrows over the top-row particles ``top`` (indices into ``points``), pointing down
     for compression (``load_sign`` < 0), up for tension: (shaft points, shaft lines,
     head points, head faces)."""
     h = lay.size[1]
     m = len(top)
-    gap = (0.5 * lay.dot + 2.0) / lay.px
+    gap = _row_gap(lay)
     length = 0.035 * h / lay.px
     head = 0.4 * length
     hw = min(0.3 * spacing * lay.px, 0.008 * h, 0.45 * length * lay.px) / lay.px
@@ -349,8 +359,7 @@ def load_arrows(points, top, load_sign, lay, spacing):
 def support_hatching(points, bottom, lay, spacing, strokes=4):
     """A ground line with hatching under each bottom-row particle: (points, lines)."""
     h = lay.size[1]
-    m = len(bottom)
-    gap = (0.5 * lay.dot + 2.0) / lay.px
+    gap = _row_gap(lay)
     r = min(0.36 * spacing * lay.px, 0.014 * h) / lay.px
     depth = 0.6 * r
     base = points[bottom] - [0.0, gap, -0.006]
@@ -386,39 +395,71 @@ def draw_frame(mesh, prev, color, clim, bounds, size, title, filename=None, magn
     magnify, load_sign : see :func:`drawn_points`; the load arrows' direction (< 0 down)."""
     pv = _pyvista()
 
-    field_name, bar_title, cmap, _ = COLORS[color]
     w, h = size
     pts, period = drawn_points(mesh, magnify)
-    ghost = np.asarray(mesh.point_data["ghost"])
-    n = int((ghost == 0).sum())
     changes = bond_changes(mesh, prev) if prev is not None else None
-    legend = []                                      # (text, colour)
-    if changes is not None:
-        since = since or f"state {int(prev.field_data['state'][0])}"
-        legend += [(f"since {since}:", "black"),
-                   (f"  green halo: {len(changes.attached_keys)} attached", ATTACHED_COLOR),
-                   (f"  dashed: {len(changes.detached_keys)} detached", DETACHED_COLOR)]
-        if changes.reattached:
-            legend.append((f"  both: {changes.reattached} re-attached (new d0)", "black"))
-    boundary = np.asarray(mesh.point_data["boundary"]) if "boundary" in mesh.point_data else None
-    top_row = np.flatnonzero((boundary == 2) & (ghost == 0)) if boundary is not None else np.zeros(0, int)
-    bottom_row = np.flatnonzero((boundary == 1) & (ghost == 0)) if boundary is not None else np.zeros(0, int)
-    if len(top_row):
-        legend.append(("arrows: loaded top row", BOUNDARY_COLOR))
-    if len(bottom_row):
-        legend.append(("hatching: bottom row, u_y = 0", BOUNDARY_COLOR))
+    top_row, bottom_row = _boundary_rows(mesh)
+    legend = _legend(changes, prev, since, top_row, bottom_row)
     # the same layout for every frame of a call (a fixed camera, no jitter in a GIF): sized
     # for the longest legend and title a frame can have, not this frame's
     lay = layout(bounds, size, title_lines=len(title))
     # the legend at the lower right, moved left (and the colour bar shortened) on a narrow image
     legend_x = max(0.42 * w, min(LEGEND_X * w, w - 1.05 * lay.font * LEGEND_CHARS - 4))
-    (cx, cy), scale = lay.center, lay.scale
-    x0, x1, y0, y1 = bounds
-    pad = 0.5 * (y1 - y0) + 10 * scale
 
     pl = pv.Plotter(off_screen=True, window_size=[w, h])
     pl.set_background("white")
-    # the image regions beyond the seam, shaded, behind everything
+    # back to front: the image regions and the seam, the bonds, the detached bonds' dashes,
+    # the boundary marks, the scale bar, the points, the texts
+    _add_seam(pl, bounds, period, lay)
+    _add_bonds(pl, mesh, pts, color, clim, changes, lay)
+    _add_color_bar(pl, COLORS[color][1], legend_x, lay)
+    if changes is not None and len(changes.detached_keys):
+        _add_detached(pl, mesh, prev, pts, period, changes, lay)
+    _add_boundary_marks(pl, pts, top_row, bottom_row, load_sign, period, lay)
+    _add_scale_bar(pl, period, bounds[2], lay)
+    _add_points(pl, pts, _particles(mesh), lay)
+    _add_texts(pl, legend, legend_x, title, lay)
+    _set_camera(pl.camera, lay)
+    img = pl.screenshot(filename, return_img=True)
+    pl.close()
+    return np.asarray(img)[..., :3]
+
+
+def _boundary_rows(mesh):
+    """(top, bottom): the particles (point indices) of the loaded top row and of the bottom
+    row fixed in y, from the point field ``boundary`` (2 and 1); none without it."""
+    if "boundary" not in mesh.point_data:
+        return np.zeros(0, int), np.zeros(0, int)
+    boundary = np.asarray(mesh.point_data["boundary"])
+    particle = np.asarray(mesh.point_data["ghost"]) == 0
+    return np.flatnonzero((boundary == 2) & particle), np.flatnonzero((boundary == 1) & particle)
+
+
+def _legend(changes, prev, since, top_row, bottom_row):
+    """The legend's lines from the top, (text, colour) each: the bond changes since ``prev``
+    (named ``since``, default its state) and the marks of the boundary rows drawn."""
+    legend = []
+    if changes is not None:
+        since = since or f"state {int(_value(prev, 'state'))}"
+        legend += [(f"since {since}:", "black"),
+                   (f"  green halo: {len(changes.attached_keys)} attached", ATTACHED_COLOR),
+                   (f"  dashed: {len(changes.detached_keys)} detached", DETACHED_COLOR)]
+        if changes.reattached:
+            legend.append((f"  both: {changes.reattached} re-attached (new d0)", "black"))
+    if len(top_row):
+        legend.append(("arrows: loaded top row", BOUNDARY_COLOR))
+    if len(bottom_row):
+        legend.append(("hatching: bottom row, u_y = 0", BOUNDARY_COLOR))
+    return legend
+
+
+def _add_seam(pl, bounds, period, lay):
+    """The periodic images' regions (x < 0 and x > L, out to the view's edge) shaded behind
+    everything, and the seam as dashed lines at x = 0 and x = L."""
+    import pyvista as pv
+
+    x0, x1, y0, y1 = bounds
+    pad = 0.5 * (y1 - y0) + 10 * lay.scale
     for xa, xb in ((x0 - pad, 0.0), (period, x1 + pad)):
         if xb > xa:
             pl.add_mesh(pv.Rectangle([[xa, y0 - pad, -0.01], [xb, y0 - pad, -0.01], [xb, y1 + pad, -0.01]]),
@@ -428,6 +469,12 @@ def draw_frame(mesh, prev, color, clim, bounds, size, title, filename=None, magn
     pl.add_mesh(pv.PolyData(seam_pts, lines=seam_lines), color=SEAM_COLOR, line_width=max(1.0, 0.4 * lay.lw),
                 lighting=False)
 
+
+def _add_bonds(pl, mesh, pts, color, clim, changes, lay):
+    """The bonds at the drawn points ``pts`` (p, 3), coloured by ``color`` over ``clim``;
+    the bonds attached since the earlier frame (``changes``) over a green halo."""
+    import pyvista as pv
+
     bonds = pv.UnstructuredGrid(mesh) if not isinstance(mesh, pv.UnstructuredGrid) else mesh.copy()
     bonds.points = pts
     bonds.cell_data["_color"] = _scalars(mesh, color)
@@ -435,10 +482,15 @@ def draw_frame(mesh, prev, color, clim, bounds, size, title, filename=None, magn
         halo = bonds.extract_cells(np.flatnonzero(changes.attached_cells))
         halo = halo.translate((0, 0, -0.002), inplace=False)
         pl.add_mesh(halo, color=ATTACHED_COLOR, line_width=lay.halo, lighting=False)
-    pl.add_mesh(bonds, scalars="_color", cmap=cmap, clim=clim, line_width=lay.lw, lighting=False,
+    pl.add_mesh(bonds, scalars="_color", cmap=COLORS[color][2], clim=clim, line_width=lay.lw, lighting=False,
                 show_scalar_bar=False)
-    # the colour bar: labels below it, its title above it (drawn as text: VTK puts a
-    # horizontal bar's title and labels on the same side, where they overlap)
+
+
+def _add_color_bar(pl, bar_title, legend_x, lay):
+    """The colour bar at the lower left, up to the legend at ``legend_x`` (pixels): labels
+    below it, its title above it (drawn as text: VTK puts a horizontal bar's title and
+    labels on the same side, where they overlap)."""
+    w, h = lay.size
     bar = dict(x=0.08, y=0.025, width=min(0.5, legend_x / w - 0.12), height=0.07)
     sb = pl.add_scalar_bar(title="", color="black", vertical=False, position_x=bar["x"],
                            position_y=bar["y"], width=bar["width"], height=bar["height"], n_labels=5,
@@ -447,13 +499,25 @@ def draw_frame(mesh, prev, color, clim, bounds, size, title, filename=None, magn
     sb.SetTextPositionToPrecedeScalarBar()
     pl.add_text(bar_title, position=(int(bar["x"] * w), int((bar["y"] + bar["height"]) * h + 0.25 * lay.font)),
                 font_size=lay.font, color="black")
-    if changes is not None and len(changes.detached_keys):
-        a, b = detached_segments(mesh, prev, pts, period, changes)
-        seg_px = float(np.median(np.linalg.norm(b - a, axis=1))) * lay.px
-        n_dash = int(np.clip(round(seg_px / (2.5 * lay.dash_lw)), 2, 6))
-        dp, dl = _dashes(a + [0, 0, 0.003], b + [0, 0, 0.003], n_dash=n_dash)
-        pl.add_mesh(pv.PolyData(dp, lines=dl), color=DETACHED_COLOR, line_width=lay.dash_lw, lighting=False)
-    # the boundary rows: load arrows over the top row, support hatching under the bottom row
+
+
+def _add_detached(pl, mesh, prev, pts, period, changes, lay):
+    """The bonds of ``prev`` detached since, as dashed lines between the particles' drawn
+    positions ``pts``; 2 to 6 dashes, fewer on short segments."""
+    import pyvista as pv
+
+    a, b = detached_segments(mesh, prev, pts, period, changes)
+    seg_px = float(np.median(np.linalg.norm(b - a, axis=1))) * lay.px
+    n_dash = int(np.clip(round(seg_px / (2.5 * lay.dash_lw)), 2, 6))
+    dp, dl = _dashes(a + [0, 0, 0.003], b + [0, 0, 0.003], n_dash=n_dash)
+    pl.add_mesh(pv.PolyData(dp, lines=dl), color=DETACHED_COLOR, line_width=lay.dash_lw, lighting=False)
+
+
+def _add_boundary_marks(pl, pts, top_row, bottom_row, load_sign, period, lay):
+    """Load arrows over the top row (:func:`load_arrows`) and support hatching under the
+    bottom row (:func:`support_hatching`), sized by the rows' particle spacing."""
+    import pyvista as pv
+
     spacing = period / max(len(top_row), len(bottom_row), 1)
     if len(top_row):
         sp, sl, hp, hf = load_arrows(pts, top_row, load_sign, lay, spacing)
@@ -464,7 +528,14 @@ def draw_frame(mesh, prev, color, clim, bounds, size, title, filename=None, magn
         hp, hl = support_hatching(pts, bottom_row, lay, spacing)
         pl.add_mesh(pv.PolyData(hp, lines=hl), color=BOUNDARY_COLOR, line_width=max(1.0, 0.4 * lay.lw),
                     lighting=False)
-    # the length scale bar, under the supports at the left seam
+
+
+def _add_scale_bar(pl, period, y0, lay):
+    """The length scale bar (:func:`scale_bar_length`, with end ticks and its length in ax)
+    under the supports (the specimen's lowest y is ``y0``), from the left seam."""
+    import pyvista as pv
+
+    h = lay.size[1]
     ell = scale_bar_length(period)
     ysb = y0 - 0.042 * h / lay.px
     tick = 0.006 * h / lay.px
@@ -476,31 +547,41 @@ def draw_frame(mesh, prev, color, clim, bounds, size, title, filename=None, magn
     pl.add_text(f"{ell:g} ax", position=(int(tx + 0.6 * lay.font), int(ty - 0.6 * lay.font)),
                 font_size=lay.font, color="black")
 
+
+def _add_points(pl, pts, n, lay):
+    """The periodic images (points n and on) as light dots, the particles (the first n) as dark ones."""
     if len(pts) > n:
         pl.add_points(pts[n:] + [0, 0, 0.004], color=GHOST_COLOR, point_size=0.75 * lay.dot,
                       render_points_as_spheres=True)
     pl.add_points(pts[:n] + [0, 0, 0.004], color=PARTICLE_COLOR, point_size=lay.dot,
                   render_points_as_spheres=True)
+
+
+def _add_texts(pl, legend, legend_x, title, lay):
+    """The legend's lines (:func:`_legend`) from ``legend_x`` (pixels) up, and the title's lines at the top."""
+    h = lay.size[1]
     step = int(round(2.0 * lay.font))
     for k, (text, col) in enumerate(reversed(legend)):
         pl.add_text(text, position=(int(legend_x), int(LEGEND_Y * h) + k * step), font_size=lay.font, color=col)
     pl.add_text("\n".join(title), position="upper_edge", font_size=lay.title_font, color="black")
-    pl.camera.parallel_projection = True
-    pl.camera.focal_point = (cx, cy, 0.0)
-    pl.camera.position = (cx, cy, 10.0 * scale + 1.0)
-    pl.camera.up = (0.0, 1.0, 0.0)
-    pl.camera.parallel_scale = scale
-    pl.camera.clipping_range = (0.01, 100.0 * scale + 10.0)
-    img = pl.screenshot(filename, return_img=True)
-    pl.close()
-    return np.asarray(img)[..., :3]
+
+
+def _set_camera(camera, lay):
+    """A 2D view of the xy plane, parallel projection, as the layout says."""
+    (cx, cy), scale = lay.center, lay.scale
+    camera.parallel_projection = True
+    camera.focal_point = (cx, cy, 0.0)
+    camera.position = (cx, cy, 10.0 * scale + 1.0)
+    camera.up = (0.0, 1.0, 0.0)
+    camera.parallel_scale = scale
+    camera.clipping_range = (0.01, 100.0 * scale + 10.0)
 
 
 def _title(mesh, magnify=1.0):
-    fd = mesh.field_data
-
+    """The frame's title lines: its state, load, stresses, strains and period (nan for what
+    the series has not), and the magnification when it is not 1."""
     def g(k):
-        return float(fd[k][0]) if k in fd else float("nan")
+        return _value(mesh, k, float("nan"))
 
     lines = [f"state {int(g('state'))}    load {g('load'):.4g}    sigma22 = {g('sigma22'):.4g} c0/ax",
              f"eps11 = {g('eps11'):.4g}    eps22 = {g('eps22'):.4g}    L = {g('L'):.4g} ax"]
@@ -532,38 +613,19 @@ def render(run_dir, states="last", color="force", size=(1200, 900), outdir=None,
     outdir = outdir or os.path.join(run_dir, "render")
     os.makedirs(outdir, exist_ok=True)
     meshes = {s: series.read(s) for s in chosen}
-    prev_of, since_of = {}, {}
-    ordered = sorted(chosen)
-    for k, s in enumerate(ordered):
-        if k > 0:
-            p = ordered[k - 1]
-            prev_of[s], since_of[s] = meshes[p], f"the previous frame, state {p}"
-        else:
-            i = series.states.index(s)
-            if i > 0:
-                p = series.states[i - 1]
-                prev_of[s], since_of[s] = series.read(p), f"the previous written state, {p}"
+    earlier = _earlier_frames(series, meshes)
     # one colour range, one view and one load direction for all frames
-    values = np.concatenate([_scalars(m, color) for m in meshes.values()])
-    if COLORS[color][3]:
-        vmax = float(np.abs(values).max()) if len(values) else 1.0
-        vmax = vmax if vmax > 1e-14 else 1.0          # an unstressed state (state 0)
-        clim = (-vmax, vmax)
-    else:
-        clim = (0.0, max(1.0, float(values.max()) if len(values) else 1.0))
-    drawn = {s: drawn_points(m, magnify)[0] for s, m in meshes.items()}
-    p = np.concatenate(list(drawn.values()))
-    bounds = (p[:, 0].min(), p[:, 0].max(), p[:, 1].min(), p[:, 1].max())
-    loads = np.array([float(m.field_data["load"][0]) if "load" in m.field_data else 0.0 for m in meshes.values()])
-    peak = loads[np.argmax(np.abs(loads))] if len(loads) else 0.0
+    clim = _color_range(meshes.values(), color)
+    bounds = _view_bounds(meshes.values(), magnify)
+    peak = _peak_load(meshes.values())
     paths, frames = [], []
     for s in chosen:
         m = meshes[s]
         path = os.path.join(outdir, f"state_{s:06d}_{color}.png")
-        load = float(m.field_data["load"][0]) if "load" in m.field_data else 0.0
-        sign = np.sign(load) or np.sign(peak) or -1.0
-        img = draw_frame(m, prev_of.get(s), color, clim, bounds, size, _title(m, magnify), path,
-                         magnify=magnify, since=since_of.get(s), load_sign=sign)
+        sign = np.sign(_value(m, "load", 0.0)) or np.sign(peak) or -1.0
+        prev, since = earlier.get(s, (None, None))
+        img = draw_frame(m, prev, color, clim, bounds, size, _title(m, magnify), path,
+                         magnify=magnify, since=since, load_sign=sign)
         paths.append(path)
         if gif:
             frames.append(img)
@@ -574,3 +636,45 @@ def render(run_dir, states="last", color="force", size=(1200, 900), outdir=None,
         iio.imwrite(path, np.stack(frames), duration=int(round(1000.0 / fps)), loop=0)
         paths.append(path)
     return paths
+
+
+def _earlier_frames(series, meshes):
+    """{state: (earlier frame, how the legend names it)}, what each rendered frame of
+    ``meshes`` ({state: frame}) compares with: the previous rendered frame, for the first
+    one the written state before it (none when it is the series' first)."""
+    out = {}
+    ordered = sorted(meshes)
+    for k, s in enumerate(ordered):
+        if k > 0:
+            p = ordered[k - 1]
+            out[s] = (meshes[p], f"the previous frame, state {p}")
+        else:
+            i = series.states.index(s)
+            if i > 0:
+                p = series.states[i - 1]
+                out[s] = (series.read(p), f"the previous written state, {p}")
+    return out
+
+
+def _color_range(meshes, color):
+    """(vmin, vmax) of the colour map over all ``meshes``: symmetric about 0 for force and
+    strain, from 0 for age; (−1, 1) or (0, 1) at the least when every value is 0."""
+    values = np.concatenate([_scalars(m, color) for m in meshes])
+    if COLORS[color][3]:
+        vmax = float(np.abs(values).max()) if len(values) else 1.0
+        vmax = vmax if vmax > 1e-14 else 1.0          # an unstressed state (state 0)
+        return (-vmax, vmax)
+    return (0.0, max(1.0, float(values.max()) if len(values) else 1.0))
+
+
+def _view_bounds(meshes, magnify):
+    """(x0, x1, y0, y1) (ax), the box of every drawn point (:func:`drawn_points`) of all ``meshes``."""
+    p = np.concatenate([drawn_points(m, magnify)[0] for m in meshes])
+    return (p[:, 0].min(), p[:, 0].max(), p[:, 1].min(), p[:, 1].max())
+
+
+def _peak_load(meshes):
+    """The load of largest magnitude among ``meshes`` (0 without any): the arrows' direction
+    in a frame at load 0."""
+    loads = np.array([_value(m, "load", 0.0) for m in meshes])
+    return loads[np.argmax(np.abs(loads))] if len(loads) else 0.0

@@ -334,28 +334,32 @@ def plot_calibration(path, cal):
 
 
 # -- the command ---------------------------------------------------------------------------
-def run_paper(out, quick=False, jobs=1, petsc_args=(), docs=False, log=print):
-    from .. import config as config_mod
-    from .aggregate import linfit
-    from .store import read_specimen
-    from ..io.files import atomic_write, table_csv
+class _Steps:
+    """Runs the timed steps of the command: ``timings[name]`` = seconds, one log line each."""
 
-    plan = Plan(quick)
-    t0 = time.perf_counter()
-    os.makedirs(out, exist_ok=True)
-    base = config_mod.Config().validate()
-    timings = {}
+    def __init__(self, log):
+        self.log = log
+        self.timings = {}
 
-    def step(name, fn):
+    def __call__(self, name, fn):
         t = time.perf_counter()
         r = fn()
-        timings[name] = time.perf_counter() - t
-        if log:
-            log(f"  {name:28s} {timings[name]:7.1f} s")
+        self.timings[name] = time.perf_counter() - t
+        if self.log:
+            self.log(f"  {name:28s} {self.timings[name]:7.1f} s")
         return r
 
+
+def _fig5_step(out, base, step):
     res5, st5, pics = step("Fig. 5", lambda: fig5(out, base))
     plot_fig5(os.path.join(out, "fig5.png"), res5, st5, pics)
+    return res5, st5
+
+
+def _fig6_step(out, base, plan, jobs, petsc_args, step):
+    """The two Fig. 6 ensembles (stress control, the paper's, and strain control), their
+    mean histories as CSV and the figure."""
+    from ..io.files import atomic_write, table_csv
 
     t_stress = step("Fig. 6 stress control", lambda: _ens(base, STRESS_LAMBDAS, plan.n_ens,
                                                            os.path.join(out, "ens_stress"), jobs, petsc_args))
@@ -369,62 +373,111 @@ def run_paper(out, quick=False, jobs=1, petsc_args=(), docs=False, log=print):
                          table_csv(h, [f"Fig. 6, {name} control, lambda = {lam}: mean history (n = specimens "
                                        "that reached each level)"]))
     plot_fig6(os.path.join(out, "fig6.png"), t_stress, t_strain)
+    return t_stress, t_strain
+
+
+def _fig7_step(out, base, plan, step):
+    from ..io.files import atomic_write, table_csv
 
     mod = step("Fig. 7 moduli", lambda: moduli_table(plan.n_moduli, MODULI_LAMBDAS, base.specimen.seed))
     atomic_write(os.path.join(out, "fig7.csv"), table_csv(mod, ["Fig. 7: initial moduli and bond counts (t = 0)"]))
     plot_fig7(os.path.join(out, "fig7.png"), mod)
+    return mod
 
-    f8 = {k: [] for k in ("lambda", "peak", "n", "completed", "det_mean", "att_mean", "Wp_mean", "res_eps22_mean",
-                          "res_eps11_mean")}
 
-    def peaks():
-        for pk in plan.peaks:
-            cfg = copy.deepcopy(base)
-            cfg.load.targets = [0.0, pk, 0.0]
-            root = os.path.join(out, "peaks", f"peak_{-pk:g}")
-            _ens(cfg, STRESS_LAMBDAS, plan.n_peaks, root, jobs, petsc_args, keep_records=False)
-            for lam in STRESS_LAMBDAS:
-                got = [read_specimen(root, lam, k) for k in range(plan.n_peaks)]
-                done = [g[0] for g in got if g is not None and g[0]["outcome"] == COMPLETED]
-                vals = {key: float(np.mean([d[src] for d in done])) if done else math.nan
-                        for key, src in (("det_mean", "detachments"), ("att_mean", "attachments"),
-                                         ("Wp_mean", "plastic_energy"), ("res_eps22_mean", "residual_eps22"),
-                                         ("res_eps11_mean", "residual_eps11"))}
-                for key, v in (("lambda", lam), ("peak", pk), ("n", len(got)), ("completed", len(done))):
-                    f8[key].append(v)
-                for key, v in vals.items():
-                    f8[key].append(v)
-                for d in done:
-                    for key, src in (("lambda", None), ("peak", None), ("detachments", "detachments"),
-                                     ("attachments", "attachments"), ("plastic_energy", "plastic_energy"),
-                                     ("residual_eps22", "residual_eps22"), ("residual_eps11", "residual_eps11")):
-                        f8s[key].append(lam if key == "lambda" else pk if key == "peak" else d[src])
-    f8s = {k: [] for k in ("lambda", "peak", "detachments", "attachments", "plastic_energy", "residual_eps22",
-                           "residual_eps11")}
-    step("Fig. 8 peak-load scan", peaks)
+# Fig. 8's per-specimen columns and the summary.json keys they come from
+F8_SPECIMEN_KEYS = (("detachments", "detachments"), ("attachments", "attachments"),
+                    ("plastic_energy", "plastic_energy"), ("residual_eps22", "residual_eps22"),
+                    ("residual_eps11", "residual_eps11"))
+# Fig. 8's mean columns (over the completed specimens of one lambda and peak) and their keys
+F8_MEAN_KEYS = (("det_mean", "detachments"), ("att_mean", "attachments"), ("Wp_mean", "plastic_energy"),
+                ("res_eps22_mean", "residual_eps22"), ("res_eps11_mean", "residual_eps11"))
+
+
+def peak_scan(out, base, plan, jobs, petsc_args):
+    """Fig. 8's scan of peak loads: one stress-control ensemble (no records kept) per peak
+    in ``plan.peaks``. Returns the means per (lambda, peak) over the completed specimens
+    and the completed specimens one by one (two tables)."""
+    from .store import read_specimen
+
+    f8 = {k: [] for k in ("lambda", "peak", "n", "completed") + tuple(k for k, _ in F8_MEAN_KEYS)}
+    f8s = {k: [] for k in ("lambda", "peak") + tuple(k for k, _ in F8_SPECIMEN_KEYS)}
+    for pk in plan.peaks:
+        cfg = copy.deepcopy(base)
+        cfg.load.targets = [0.0, pk, 0.0]
+        root = os.path.join(out, "peaks", f"peak_{-pk:g}")
+        _ens(cfg, STRESS_LAMBDAS, plan.n_peaks, root, jobs, petsc_args, keep_records=False)
+        for lam in STRESS_LAMBDAS:
+            got = [read_specimen(root, lam, k) for k in range(plan.n_peaks)]
+            done = [g[0] for g in got if g is not None and g[0]["outcome"] == COMPLETED]
+            for key, v in (("lambda", lam), ("peak", pk), ("n", len(got)), ("completed", len(done))):
+                f8[key].append(v)
+            for key, src in F8_MEAN_KEYS:
+                f8[key].append(float(np.mean([d[src] for d in done])) if done else math.nan)
+            for d in done:
+                f8s["lambda"].append(lam)
+                f8s["peak"].append(pk)
+                for key, src in F8_SPECIMEN_KEYS:
+                    f8s[key].append(d[src])
+    return f8, f8s
+
+
+def _fig8_step(out, base, plan, jobs, petsc_args, step):
+    """The peak-load scan, its two tables and the figure; returns the means table with the
+    specimens table under ``"specimens"``."""
+    from ..io.files import atomic_write, table_csv
+
+    f8, f8s = step("Fig. 8 peak-load scan", lambda: peak_scan(out, base, plan, jobs, petsc_args))
     atomic_write(os.path.join(out, "fig8.csv"), table_csv(f8, [
         "Fig. 8: means over the completed specimens at each peak load (sigma_c, c0/ax), per lambda"]))
     atomic_write(os.path.join(out, "fig8_specimens.csv"), table_csv(f8s, [
         "Fig. 8: every completed specimen of the peak-load scan"]))
     f8["specimens"] = f8s
     plot_fig8(os.path.join(out, "fig8.png"), f8)
+    return f8
+
+
+def _calibration_step(out, base, plan, jobs, petsc_args, step):
+    from ..io.files import atomic_write, table_csv
 
     cal = step("calibration scan", lambda: calibration(out, base, plan, jobs, petsc_args))
     atomic_write(os.path.join(out, "calibration.csv"), table_csv(cal, [
         "calibration at lambda = 0.5: S x reading of sigma_c x re-attach rule; score = criteria of the paper's "
         "Fig. 5 description met (of 6)"]))
     plot_calibration(os.path.join(out, "calibration.png"), cal)
+    return cal
 
-    wall = time.perf_counter() - t0
+
+def _copy_to_docs(out, page):
+    """``--docs``: the page as ``docs/results.md``, the figures in ``docs/img/paper/``."""
+    from ..io.files import atomic_write
+
+    img = os.path.join("docs", "img", "paper")
+    os.makedirs(img, exist_ok=True)
+    for f in ("fig5.png", "fig6.png", "fig7.png", "fig8.png", "calibration.png"):
+        shutil.copy(os.path.join(out, f), os.path.join(img, f))
+    text = open(page).read().replace("](fig", "](img/paper/fig").replace("](calibration", "](img/paper/calibration")
+    atomic_write(os.path.join("docs", "results.md"), text)
+
+
+def run_paper(out, quick=False, jobs=1, petsc_args=(), docs=False, log=print):
+    """Every step into ``out``, then the page; returns (path of ``results.md``, wall time in s)."""
+    from .. import config as config_mod
+    from .aggregate import linfit
     from .results import write_results
 
-    page = write_results(out, res5, st5, t_stress, t_strain, mod, f8, cal, plan, timings, wall, jobs, linfit)
+    plan = Plan(quick)
+    t0 = time.perf_counter()
+    os.makedirs(out, exist_ok=True)
+    base = config_mod.Config().validate()
+    step = _Steps(log)
+    res5, st5 = _fig5_step(out, base, step)
+    t_stress, t_strain = _fig6_step(out, base, plan, jobs, petsc_args, step)
+    mod = _fig7_step(out, base, plan, step)
+    f8 = _fig8_step(out, base, plan, jobs, petsc_args, step)
+    cal = _calibration_step(out, base, plan, jobs, petsc_args, step)
+    wall = time.perf_counter() - t0
+    page = write_results(out, res5, st5, t_stress, t_strain, mod, f8, cal, plan, step.timings, wall, jobs, linfit)
     if docs:
-        img = os.path.join("docs", "img", "paper")
-        os.makedirs(img, exist_ok=True)
-        for f in ("fig5.png", "fig6.png", "fig7.png", "fig8.png", "calibration.png"):
-            shutil.copy(os.path.join(out, f), os.path.join(img, f))
-        text = open(page).read().replace("](fig", "](img/paper/fig").replace("](calibration", "](img/paper/calibration")
-        atomic_write(os.path.join("docs", "results.md"), text)
+        _copy_to_docs(out, page)
     return page, wall
-
