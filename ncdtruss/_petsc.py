@@ -73,7 +73,10 @@ def init_petsc(argv=None):
                 opts[k] = v
         return _PETSC
     petsc4py = import_petsc4py()
-    args = [sys.argv[0] if sys.argv else "ncdtruss"] + list(argv or [])
+    # the program's name first (PETSc skips it); `python -c` has "-c" there, which PETSc
+    # would take for an option
+    prog = sys.argv[0] if sys.argv and sys.argv[0] and not sys.argv[0].startswith("-") else sys.executable
+    args = [prog] + list(argv or [])
     petsc4py.init(args)
     from petsc4py import PETSc
 
@@ -178,6 +181,66 @@ def event_times() -> dict:
             return {}
         out[key] = (int(info["count"]), float(info["time"]))
     return out
+
+
+def check_options(prefixes=("ncd_", "ncd_descent_", "ncd_moduli_")):
+    """Let PETSc read the options of ncdtruss's solvers now, so that a bad value (``-ncd_snes_rtol
+    abc``) is an input error before the run, not a failure inside it. PETSc prints what it
+    rejected; the error here says which options were given."""
+    from .errors import InputError
+
+    PETSc = get_petsc()
+    objs = []
+    try:
+        snes = PETSc.SNES().create(comm=PETSc.COMM_SELF)
+        objs.append(snes)
+        snes.setOptionsPrefix(prefixes[0])
+        snes.setFromOptions()
+        for p in prefixes[1:]:
+            ksp = PETSc.KSP().create(comm=PETSc.COMM_SELF)
+            objs.append(ksp)
+            ksp.setOptionsPrefix(p)
+            ksp.setFromOptions()
+    except PETSc.Error as e:
+        given = " ".join(f"-{k}" + (f" {v}" if v else "") for k, v in PETSc.Options().getAll().items())
+        raise InputError(f"PETSc rejected the options {given!r} (error {e.ierr}; PETSc's message is above)") from None
+    finally:
+        for o in objs:
+            o.destroy()
+
+
+def unused_options():
+    """The options in PETSc's database that no PETSc object has read (``PetscOptionsLeftGet``),
+    as ``-name`` strings; None when the PETSc library cannot be asked."""
+    import ctypes
+
+    PETSc = get_petsc()
+    try:
+        path = next(line.split()[-1] for line in open("/proc/self/maps") if "libpetsc" in line)
+        lib = ctypes.CDLL(path)
+    except (OSError, StopIteration):
+        return None
+    pint = ctypes.c_int if PETSc.IntType().itemsize == 4 else ctypes.c_int64
+    n = pint()
+    names, values = ctypes.POINTER(ctypes.c_char_p)(), ctypes.POINTER(ctypes.c_char_p)()
+    if lib.PetscOptionsLeftGet(None, ctypes.byref(n), ctypes.byref(names), ctypes.byref(values)) != 0:
+        return None
+    out = ["-" + names[k].decode() for k in range(n.value)]
+    lib.PetscOptionsLeftRestore(None, ctypes.byref(n), ctypes.byref(names), ctypes.byref(values))
+    return out
+
+
+def warn_unused_options(stream=None) -> list:
+    """Print one warning naming the options no solver read (misspelled, or without the
+    ``ncd_`` prefix); returns them."""
+    left = unused_options() or []
+    if left:
+        stream = stream or sys.stderr
+        hints = [f"{o} (ncdtruss's solvers read -ncd_{o.lstrip('-')})" if not o.startswith("-ncd_") else o
+                 for o in left]
+        print(f"ncdtruss: warning: PETSc option(s) never used: {', '.join(hints)}; a misspelling? "
+              "`-help` lists the options each solver reads", file=stream)
+    return left
 
 
 def has_coo():

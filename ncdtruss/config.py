@@ -48,6 +48,9 @@ class SpecimenConfig:
     index: int = -1              # >= 0: specimen `index` of the ensemble seeded by `seed`
                                  # (draws from SeedSequence(seed).spawn(...)[index])
     positions: str = ""          # CSV/NPZ file of particle positions instead of generating
+    network: str = ""            # a mesh file (any format meshio reads: .vtu, .xdmf, .msh, ...) whose
+                                 # points and line cells are the particles and the initial bonds
+                                 # (docs/model.md, "Networks of one's own"); ax, ay still set R
     min_distance: float = 1e-3   # hard-core exclusion, in units of min(ax, ay): no two
                                  # particles closer (redrawn at generation; an error for a file)
 
@@ -126,9 +129,14 @@ class Config:
         _check(s.connectivity > 0 and math.isfinite(s.connectivity), "specimen.connectivity",
                s.connectivity, "a positive number")
         radius = s.connectivity * math.hypot(s.ax, s.ay)
-        if not s.positions:
-            _check(radius < s.nx * s.ax / 2, "specimen.nx", s.nx,
-                   f"enough cells that R = {radius:.4g} < L/2 = nx*ax/2, i.e. nx > {2 * radius / s.ax:.4g}")
+        _check(not (s.positions and s.network), "specimen.network", s.network,
+               "either specimen.positions or specimen.network, not both")
+        if not s.positions and not s.network and not radius < s.nx * s.ax / 2:
+            raise InputError(f"specimen.connectivity = {s.connectivity!r} with specimen.nx = {s.nx!r} is not "
+                             f"allowed: the interaction radius R = connectivity * sqrt(ax^2 + ay^2) = {radius:.4g} "
+                             f"must be below half the period L/2 = nx * ax / 2 = {s.nx * s.ax / 2:.4g} (a pair would "
+                             f"see two images of each other); use specimen.connectivity < "
+                             f"{s.nx * s.ax / 2 / math.hypot(s.ax, s.ay):.4g} or specimen.nx > {2 * radius / s.ax:.4g}")
         _check(m.c0 > 0 and math.isfinite(m.c0), "material.c0", m.c0, "a positive number")
         _check(m.detach_strain > 0 and math.isfinite(m.detach_strain), "material.detach_strain",
                m.detach_strain, "a positive number")
@@ -175,6 +183,37 @@ class Config:
             for k, v in vals.items():
                 lines.append(f"{k} = {_toml_value(v)}")
         return "\n".join(lines) + "\n"
+
+
+# the allowed values of the keys that take one of a few names
+CHOICES = {"load.control": CONTROLS, "load.stress_units": STRESS_UNITS, "scheme.name": SCHEMES,
+           "scheme.reattach": REATTACH, "solver.linear": LINEAR, "output.write": SERIES_FORMATS,
+           "output.fields": SERIES_FIELDS}
+
+
+def describe_keys(width: int = 88) -> str:
+    """Every configuration key with its default (and its allowed names), section by
+    section, for ``--help`` (written from the dataclasses: it cannot miss a key)."""
+    import textwrap
+
+    cfg = Config()
+    lines = []
+    for sec, cls in _section_classes().items():
+        items = []
+        for f in dataclasses.fields(cls):
+            key = f"{sec}.{f.name}"
+            if key == "load.targets":
+                items.append("targets=[0,-0.015,0] (stress) or [0,-0.03,0] (strain)")
+                continue
+            v = getattr(getattr(cfg, sec), f.name)
+            text = f"{f.name}={_toml_value(v)}"
+            if key in CHOICES:
+                text += " (" + ("|" if not isinstance(v, list) else ",").join(CHOICES[key]) + ")"
+            items.append(text)
+        body = textwrap.wrap("  ".join(items), width - 13, break_on_hyphens=False, break_long_words=False)
+        lines.append(f"  {'[' + sec + ']':11s}" + body[0])
+        lines += [" " * 13 + b for b in body[1:]]
+    return "\n".join(lines)
 
 
 def _toml_value(v):

@@ -18,14 +18,14 @@ import time
 import numpy as np
 
 from ._petsc import event
-from .bonds import VerletList, initial_bonds, interaction_radius
+from .bonds import VerletList, check_radius, initial_bonds, interaction_radius
 from .config import Config
 from .control import make_control
 from .moduli import initial_moduli, normalization
 from .outcomes import COMPLETED, INTERRUPTED, MECHANISM, SOLVER_FAILURE
 from .records import build_result, record_state
 from .schemes import SCHEMES
-from .specimen import Specimen, generate, read_positions
+from .specimen import Specimen, from_network, generate, read_positions
 from .stages import solve_at
 from .state import RunEnded, RunState
 from .topology import LiveTopology
@@ -41,9 +41,14 @@ def specimen_seed(seed: int, index: int = -1):
 
 
 def make_specimen(cfg: Config) -> Specimen:
-    """The specimen of ``cfg.specimen``: generated, or read from ``specimen.positions``."""
+    """The specimen of ``cfg.specimen``: generated, read from ``specimen.positions``, or
+    the network of ``specimen.network``."""
     s = cfg.specimen
     dmin = s.min_distance * min(s.ax, s.ay)
+    if s.network:
+        from .io.mesh import read_network
+
+        return from_network(read_network(s.network), s.ax, s.ay, dmin)
     if s.positions:
         return read_positions(s.positions, None, None, s.ax, s.ay, dmin)
     return generate(s.nx, s.ny, s.disorder, specimen_seed(s.seed, s.index), s.ax, s.ay, dmin)
@@ -70,7 +75,11 @@ class Run:
         self.detach_strain = cfg.material.detach_strain
         self.reattach = cfg.scheme.reattach
         self.radius = interaction_radius(cfg.specimen.connectivity, sp.ax, sp.ay)
-        self.initial_bonds = initial_bonds(sp.positions, sp.period0, self.radius)
+        if sp.bonds is not None:  # a network of one's own
+            check_radius(self.radius, sp.period0)
+            self.initial_bonds = sp.bonds
+        else:
+            self.initial_bonds = initial_bonds(sp.positions, sp.period0, self.radius)
         self.verlet = VerletList(self.radius)   # the attach test's candidate pairs
         self.h0 = self.height(sp.positions)
         self.vfe = normalization(cfg.specimen.connectivity, sp.ax, sp.ay, self.c0)

@@ -179,9 +179,16 @@ def summary(run, st, records, events, wall) -> dict:
         "processes": 1 if run.comm is None else run.comm.getSize(), "wall_time_s": wall,
     }
     if last is not None:
-        s.update({"final_load": last["load"], "final_sigma22": last["sigma22"], "residual_eps11": last["eps11"],
-                  "residual_eps22": last["eps22"], "plastic_energy": last["W"] - last["U"], "E_det": last["E_det"],
-                  "plastic_poisson": (-last["eps11"] / last["eps22"]) if last["eps22"] != 0 else float("nan")})
+        # residual strains, plastic energy and the plastic Poisson ratio are what an unloaded
+        # specimen keeps: only a stress-controlled state at zero load has them (a strain-
+        # controlled specimen back at eps22 = 0 still carries a stress)
+        unloaded = run.control.name == "stress" and len(st.records) > 1 and last["load"] == 0.0
+        s.update({"final_load": last["load"], "final_sigma22": last["sigma22"], "final_eps11": last["eps11"],
+                  "final_eps22": last["eps22"], "dissipation": last["W"] - last["U"], "E_det": last["E_det"],
+                  "residual_eps11": last["eps11"] if unloaded else None,
+                  "residual_eps22": last["eps22"] if unloaded else None,
+                  "plastic_energy": last["W"] - last["U"] if unloaded else None,
+                  "plastic_poisson": -last["eps11"] / last["eps22"] if unloaded and last["eps22"] != 0 else None})
     if st.outcome == RUNAWAY:
         s["runaway_sigma22"] = run.control.sigma(st.load)
     s.update(direction_stats(run.specimen, ib, events, records))

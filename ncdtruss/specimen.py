@@ -14,6 +14,7 @@ from __future__ import annotations
 import csv
 import os
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
@@ -23,20 +24,29 @@ from .errors import InputError
 
 @dataclass(frozen=True)
 class Specimen:
-    """Initial configuration.
+    """Initial configuration: one particle per cell of a grid (generated or read from a
+    positions file), or a network of one's own (read from a mesh file, :func:`from_network`).
 
     positions : (n, 2) float, reference positions (length units of ax, ay)
-    cell      : (n, 2) int, the (i, j) cell of each particle
-    nx, ny    : cells in x (periodic) and y
-    ax, ay    : cell size
+    cell      : (n, 2) int, the (i, j) cell of each particle (None for a network)
+    nx, ny    : cells in x (periodic) and y (None for a network)
+    ax, ay    : cell size (they set the interaction radius R = C sqrt(ax² + ay²))
+    period    : the initial period L0 (default nx ax)
+    bottom_ids, top_ids : the fixed and loaded rows, sorted by x (default: the grid's
+                first and last rows)
+    bonds     : the initial bonds of a network (default: every pair within R)
     """
 
     positions: np.ndarray
-    cell: np.ndarray
-    nx: int
-    ny: int
+    cell: Optional[np.ndarray]
+    nx: Optional[int]
+    ny: Optional[int]
     ax: float
     ay: float
+    period: Optional[float] = None
+    bottom_ids: Optional[np.ndarray] = None
+    top_ids: Optional[np.ndarray] = None
+    bonds: object = None
 
     @property
     def n(self) -> int:
@@ -44,18 +54,22 @@ class Specimen:
 
     @property
     def period0(self) -> float:
-        """Initial period L0 = nx * ax."""
-        return self.nx * self.ax
+        """Initial period L0 (nx * ax for a grid)."""
+        return self.period if self.period is not None else self.nx * self.ax
 
     @property
     def bottom(self) -> np.ndarray:
         """Indices of the bottom-row particles (u_y = 0), in increasing x-cell order."""
+        if self.bottom_ids is not None:
+            return self.bottom_ids
         idx = np.flatnonzero(self.cell[:, 1] == 0)
         return idx[np.argsort(self.cell[idx, 0], kind="stable")]
 
     @property
     def top(self) -> np.ndarray:
         """Indices of the top-row particles (loaded)."""
+        if self.top_ids is not None:
+            return self.top_ids
         idx = np.flatnonzero(self.cell[:, 1] == self.ny - 1)
         return idx[np.argsort(self.cell[idx, 0], kind="stable")]
 
@@ -63,6 +77,22 @@ class Specimen:
     def bottom_left(self) -> int:
         """The particle with u_x = 0 as well (cell (0, 0))."""
         return int(self.bottom[0])
+
+
+def from_network(network, ax: float = 1.0, ay: float = 1.0, min_distance: float = 0.0) -> Specimen:
+    """The specimen of a :class:`~ncdtruss.io.mesh.Network` (positions, bonds with their
+    rest lengths, boundary rows, period); ``ax``, ``ay`` set the interaction radius of
+    the attachments."""
+    where = network.path or "network"
+    if min_distance > 0:
+        a, b, d = close_pairs(network.positions, network.period, min_distance)
+        if len(a):
+            raise InputError(f"network {where!r}: points {a[0]} and {b[0]} are {d[0]:.3g} apart, closer than "
+                             f"specimen.min_distance = {min_distance:.3g} ({len(a)} such pair(s)); move them apart "
+                             "or set specimen.min_distance = 0")
+    return Specimen(np.asarray(network.positions, float), None, None, None, float(ax), float(ay),
+                    period=float(network.period), bottom_ids=np.asarray(network.bottom, np.int64),
+                    top_ids=np.asarray(network.top, np.int64), bonds=network.bonds())
 
 
 def generate(nx: int, ny: int, disorder: float, seed=0, ax: float = 1.0, ay: float = 1.0,

@@ -54,11 +54,72 @@ def test_cli_bad_input_is_one_clear_line(tmp_path, capsys):
     assert "no such file" in capsys.readouterr().err
 
 
-def test_cli_help_lists_keys_and_petsc_options():
+def test_cli_help_lists_every_key_with_its_default_and_the_petsc_options():
+    import dataclasses
+
+    from ncdtruss.config import Config
+
     p = run_cli("run", "--help")
     assert p.returncode == 0
-    for word in ("--set", "detach_strain", "-ncd_snes_monitor", "exit status"):
-        assert word in p.stdout
+    text = " ".join(p.stdout.split())
+    for word in ("--set", "-ncd_snes_monitor", "exit status", "docs/model.md", "--overwrite"):
+        assert word in text
+    for sec in dataclasses.fields(Config):
+        for f in dataclasses.fields(sec.type if not isinstance(sec.type, str) else type(getattr(Config(), sec.name))):
+            assert f"{f.name}=" in text, f"{sec.name}.{f.name} missing from run --help"
+    assert 'linear="auto"' in text and "direct_max_dofs=30000" in text
+    assert "targets=[0,-0.015,0] (stress) or [0,-0.03,0] (strain)" in text
+
+
+def test_bad_petsc_option_values_are_input_errors_and_unused_options_are_named(tmp_path):
+    p = run_cli("run", "-q", "-o", str(tmp_path / "a"), "-ncd_snes_rtol", "abc")
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert "ncdtruss: error: PETSc rejected the options '-ncd_snes_rtol abc'" in p.stderr
+    assert not (tmp_path / "a" / "records.csv").exists()
+    p = run_cli("run", "-o", str(tmp_path / "b"), "--set", "load.increments=2", "-ncd_snes_monitr", "-snes_monitor",
+                "-ncd_snes_rtol", "1e-11")
+    assert p.returncode in (0, 3), p.stderr
+    warning = [ln for ln in p.stderr.splitlines() if "never used" in ln]
+    assert len(warning) == 1
+    assert "-ncd_snes_monitr" in warning[0] and "-snes_monitor (ncdtruss's solvers read -ncd_snes_monitor)" in warning[0]
+    assert "-ncd_snes_rtol" not in warning[0]       # that one was read
+
+
+def test_a_run_directory_is_not_overwritten_unless_asked(tmp_path):
+    out = tmp_path / "r"
+    args = ["run", "-q", "--set", "load.increments=2", "-o", str(out)]
+    assert run_cli(*args).returncode in (0, 3)
+    before = (out / "records.csv").read_text()
+    p = run_cli(*args, "--set", "specimen.seed=5")
+    assert p.returncode == 2 and "holds a run" in p.stderr and "--overwrite" in p.stderr
+    assert (out / "records.csv").read_text() == before
+    assert run_cli(*args, "--set", "specimen.seed=5", "--overwrite").returncode in (0, 3)
+    assert (out / "records.csv").read_text() != before
+
+
+def test_the_summary_says_final_strains_where_the_load_is_not_zero(tmp_path):
+    p = run_cli("run", "--set", "load.control=strain", "--set", "load.increments=10", "-o", str(tmp_path / "s"))
+    assert p.returncode == 0, p.stderr
+    assert "final strains" in p.stdout and "residual strains" not in p.stdout
+    assert "Poisson" not in p.stdout and "dissipation" in p.stdout
+    s = read_summary(str(tmp_path / "s"))
+    assert s["residual_eps22"] is None and s["plastic_poisson"] is None and s["final_sigma22"] > 0
+    p = run_cli("run", "--set", "load.increments=20", "-o", str(tmp_path / "t"))
+    assert "residual strains" in p.stdout and "plastic Poisson ratio" in p.stdout
+    s = read_summary(str(tmp_path / "t"))
+    assert s["residual_eps22"] == pytest.approx(s["final_eps22"]) and s["final_load"] == 0.0
+
+
+def test_paper_is_refused_under_mpiexec(tmp_path):
+    import shutil
+
+    if shutil.which("mpiexec") is None:
+        pytest.fail("mpiexec is part of the set-up (python3-mpi4py brings it)")
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               OMPI_MCA_rmaps_base_oversubscribe="1")
+    p = subprocess.run(["mpiexec", "-n", "2", sys.executable, "-m", "ncdtruss", "paper", "--quick", "-o",
+                        str(tmp_path / "p")], capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode == 2 and "not under mpiexec" in p.stderr
 
 
 def test_cli_runaway_exit_status(tmp_path):
@@ -82,7 +143,9 @@ def _bad_files(tmp_path):
 @pytest.mark.parametrize("args,needle", [
     (["run", "--set", "specimen.disorder=1.2"], "specimen.disorder = 1.2"),
     (["run", "--set", "specimen.connectivity=-1"], "specimen.connectivity"),
-    (["run", "--set", "specimen.connectivity=1.6", "--set", "specimen.nx=4"], "R = 2.263 < L/2"),
+    (["run", "--set", "specimen.connectivity=1.6", "--set", "specimen.nx=4"],
+     "specimen.connectivity = 1.6 with specimen.nx = 4"),
+    (["run", "--set", "specimen.connectivity=5"], "use specimen.connectivity < 3.536 or specimen.nx > 14.14"),
     (["run", "--set", "material.detach_strain=-0.01"], "material.detach_strain"),
     (["run", "--set", "specimen.ny=1"], "specimen.ny"),
     (["run", "--set", "load.targets=[]"], "load.targets"),

@@ -5,6 +5,8 @@ import argparse
 import os
 import sys
 
+from ..outcomes import EXIT, INTERRUPTED, SOLVER_FAILURE
+
 
 def add_parser(sub):
     e = sub.add_parser("ensemble", help="run an ensemble of specimens per disorder and aggregate it",
@@ -32,22 +34,23 @@ def add_parser(sub):
 
 def main(args, petsc_args):
     from .. import config as config_mod
-    from .._petsc import init_petsc
+    from .._petsc import check_options, init_petsc
     from ..studies.ensemble import parse_lambdas, run_ensemble
 
     cfg = config_mod.load(args.config, args.overrides)
     lambdas = parse_lambdas(args.lambdas)
     init_petsc(petsc_args)
+    check_options()
     log = None if args.quiet else print
     try:
         tables = run_ensemble(cfg, lambdas, args.specimens, args.output, jobs=args.jobs, petsc_args=petsc_args,
                               progress=not (args.quiet or args.no_progress), log=log)
     except KeyboardInterrupt as e:
         print(f"ncdtruss: {e}" if str(e) else "ncdtruss: interrupted", file=sys.stderr)
-        return 130
+        return EXIT[INTERRUPTED]
     except RuntimeError as e:  # a worker process died
         print(f"ncdtruss: {e}", file=sys.stderr)
-        return 5
+        return EXIT[SOLVER_FAILURE]
     if tables is None:  # not rank 0
         return 0
     if not args.quiet:

@@ -26,7 +26,10 @@ def main(args, petsc_args):
 
     if args.jobs < 1:
         raise InputError(f"--jobs = {args.jobs}: expected an integer >= 1")
-    init_petsc(petsc_args)
+    PETSc = init_petsc(petsc_args)
+    if PETSc.COMM_WORLD.getSize() > 1:
+        raise InputError("ncdtruss paper runs its ensembles on local processes (--jobs K), not under mpiexec; "
+                         "under mpiexec run `ncdtruss ensemble` (its specimens are shared among the ranks)")
     page, wall = run_paper(args.output, args.quick, args.jobs, petsc_args, args.docs)
     print(f"results page {page} ({wall:.0f} s)")
     return 0

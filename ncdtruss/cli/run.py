@@ -9,23 +9,20 @@ import time
 from ..errors import InputError
 from ..outcomes import exit_help, exit_status
 
-RUN_EPILOG = f"""\
-configuration keys (TOML sections; defaults are the paper's, MODEL.md section 5):
-  [specimen] nx=10 ny=10 ax=1.0 ay=1.0 disorder=0.5 connectivity=1.1 seed=0 index=-1
-             positions="" min_distance=0.001
-  [material] c0=1.0 detach_strain=0.005
-  [load]     control="stress"|"strain" targets=[0.0,-0.015,0.0] increments=100
-             stress_units="raw"|"normalized"
-  [scheme]   name="relaxed"|"staggered"|"event" reattach="immediate"|"after_leaving"
-             max_rounds=10000 max_step=0.05 load_tol=1e-9   (event: fractions of a branch)
-  [solver]   max_halvings=6 runaway_strain=0.1 continuation_steps=20000
-  [output]   dir="output/run" write=[] every=1 topology_changes=false fields=[]
-             checkpoint_every=0 flush_seconds=30.0
+def epilog() -> str:
+    from ..config import describe_keys
 
-PETSc options (prefix ncd_), e.g.:
+    return f"""\
+configuration keys (TOML sections, or --set section.key=value; every key with its default;
+the model and what each key means: docs/model.md):
+{describe_keys()}
+
+PETSc options (prefix ncd_; the descent path's linear solver ncd_descent_, the t = 0
+moduli's ncd_moduli_), e.g.:
   -ncd_snes_monitor -ncd_snes_converged_reason -ncd_snes_rtol 1e-12
   -ncd_ksp_type gmres -ncd_pc_type ilu -ncd_pc_factor_mat_solver_type mumps
   -ncd_snes_linesearch_type l2 -ncd_snes_type newtontr
+  options no solver read are named in a warning at the end (a misspelling?)
 
 {exit_help()}
 
@@ -33,18 +30,17 @@ examples:
   ncdtruss run                                   # the default specimen
   ncdtruss run --set specimen.disorder=0.3 --set load.increments=200 -o output/l03
   ncdtruss run my.toml -ncd_snes_monitor -ncd_pc_factor_mat_solver_type mumps
-  ncdtruss run --set scheme.name=event            # step-independent events (docs/accuracy.md)
+  ncdtruss run --set specimen.network=my_network.msh   # a network of one's own (any meshio format)
   ncdtruss run --checkpoint-every 50 -o out/long  # then: ncdtruss run --restart out/long
+  mpiexec -n 2 python -m ncdtruss run --set specimen.nx=300 --set specimen.ny=300
 """
-
-
 
 
 def add_parser(sub):
     r = sub.add_parser("run", help="run one specimen through a load history",
                        description="Run one specimen through its load history and write its records "
                                    "(records.csv, events.csv, summary.json, config.toml, positions.csv).",
-                       epilog=RUN_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       epilog=epilog(), formatter_class=argparse.RawDescriptionHelpFormatter)
     r.add_argument("config", nargs="?", help="TOML configuration file (default: built-in defaults)")
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override one configuration key (repeatable), e.g. --set specimen.disorder=0.3")
@@ -62,6 +58,8 @@ def add_parser(sub):
                         "output goes to DIR unless -o is given)")
     r.add_argument("--topology-changes", action="store_true",
                    help="time series: also every state whose bond set changed (output.topology_changes)")
+    r.add_argument("--overwrite", action="store_true",
+                   help="replace the run an output directory already holds (default: refuse)")
     r.set_defaults(func=main)
     return r
 
@@ -121,8 +119,19 @@ def make_observers(cfg, args) -> list:
     return observers
 
 
+def check_output_dir(outdir, args):
+    """Refuse to write over the run that ``outdir`` holds, unless asked (--overwrite) or
+    continuing it (--restart)."""
+    if args.restart or args.overwrite or not os.path.isdir(outdir):
+        return
+    held = [f for f in ("records.csv", "summary.json", "checkpoint.npz") if os.path.exists(os.path.join(outdir, f))]
+    if held:
+        raise InputError(f"-o {outdir}: the directory holds a run ({', '.join(held)}); give another -o DIR, "
+                         f"--overwrite to replace it, or --restart {outdir} to continue it from its checkpoint")
+
+
 def main(args, petsc_args):
-    from .._petsc import init_petsc
+    from .._petsc import check_options, init_petsc, warn_unused_options
 
     cfg = _config(args)
     outdir = cfg.output.dir
@@ -137,8 +146,12 @@ def main(args, petsc_args):
     world = PETSc.COMM_WORLD
     comm = world if world.getSize() > 1 else None
     root = world.getRank() == 0
+    check_output_dir(outdir, args)
+    check_options()
     observers = make_observers(cfg, args) if root else []
     run = restore(args.restart, observers, comm=comm) if args.restart else Run(cfg, observers=observers, comm=comm)
+    if root and not args.quiet:
+        _say_series_size(cfg, run)
     t0 = time.perf_counter()
     try:
         result = run.run()
@@ -155,14 +168,40 @@ def main(args, petsc_args):
             os.unlink(cp)  # the run is over: its records are complete
         if not args.quiet:
             print(format_summary(result.summary, outdir, time.perf_counter() - t0))
+        if petsc_args:
+            warn_unused_options()
     return exit_status(result.outcome)
 
 
+def _say_series_size(cfg, run):
+    """Before a large time series starts: its estimated size and how to thin it."""
+    from ..io.series import estimate_size
+
+    est = estimate_size(cfg, run.specimen.n, len(run.initial_bonds))
+    if est is not None and est[2] > 100e6:
+        states, per_state, total = est
+        print(f"ncdtruss: the time series will be about {states} states x {per_state / 1e3:.0f} kB = "
+              f"{total / 1e9:.2f} GB in {cfg.output.dir}; thin it with --every K (output.every), fewer "
+              f"output.fields, or one format (--write vtu)", file=sys.stderr)
+
+
 def format_summary(s, outdir, wall):
+    """The summary printed at the end of ``ncdtruss run``: residual strains and plastic
+    energy only for a specimen unloaded to zero stress; else the final strains at the
+    final stress."""
     def g(key, fmt="{:.6g}"):
         v = s.get(key)
         return "n/a" if v is None else fmt.format(v)
 
+    if s.get("residual_eps22") is not None:
+        strains = (f"residual strains   eps11 = {g('residual_eps11')}, eps22 = {g('residual_eps22')}"
+                   + (f"  (plastic Poisson ratio {g('plastic_poisson', '{:.3g}')})"
+                      if s.get("plastic_poisson") is not None else ""))
+        energy = f"plastic energy     W - U = {g('plastic_energy')} c0 ax (E_det = {g('E_det')})"
+    else:
+        strains = (f"final strains      eps11 = {g('final_eps11')}, eps22 = {g('final_eps22')} at sigma22 = "
+                   f"{g('final_sigma22')} c0/ax (not unloaded to zero stress: no residual strain)")
+        energy = f"dissipation        W - U = {g('dissipation')} c0 ax (E_det = {g('E_det')})"
     lines = [
         f"outcome            {s['outcome']}" + (f"  ({s['reason']})" if s.get("reason") else ""),
         f"scheme, control    {s['scheme']}, {s['control']}",
@@ -170,9 +209,8 @@ def format_summary(s, outdir, wall):
         f"initial E22, nu    {g('E22')} c0/ax ({g('E22_norm')} V_f E), {g('nu')}",
         f"detachments        {s['detachments']}",
         f"attachments        {s['attachments']}",
-        f"residual strains   eps11 = {g('residual_eps11')}, eps22 = {g('residual_eps22')}"
-        f"  (plastic Poisson ratio {g('plastic_poisson', '{:.3g}')})",
-        f"plastic energy     W - U = {g('plastic_energy')} c0 ax (E_det = {g('E_det')})",
+        strains,
+        energy,
         f"states, Newton its {s['states']}, {s['newton_iterations']}",
         f"wall time          {wall:.3g} s",
         f"records            {os.path.join(outdir, 'records.csv')}",
@@ -180,5 +218,3 @@ def format_summary(s, outdir, wall):
     if s.get("runaway_sigma22") is not None:
         lines.insert(1, f"runaway at sigma22 {s['runaway_sigma22']:.6g} c0/ax")
     return "\n".join(lines)
-
-

@@ -81,12 +81,35 @@ def state_from_arrays(z: dict) -> RunState:
     return RunState(**kw)
 
 
+def specimen_arrays(sp: Specimen) -> dict:
+    """Every field of the specimen (a network's bonds included) as named arrays."""
+    out = {}
+    for f in dataclasses.fields(sp):
+        v = getattr(sp, f.name)
+        if isinstance(v, Bonds):
+            out.update({f"specimen.bonds.{k}": getattr(v, k) for k in _BOND_FIELDS})
+        elif v is not None:
+            out[f"specimen.{f.name}"] = np.asarray(v)
+    return out
+
+
+def specimen_from_arrays(z: dict) -> Specimen:
+    kw = {}
+    for f in dataclasses.fields(Specimen):
+        if f.name == "bonds":
+            kw["bonds"] = Bonds(*(z[f"specimen.bonds.{k}"] for k in _BOND_FIELDS)) if "specimen.bonds.i" in z else None
+        else:
+            a = z.get(f"specimen.{f.name}")
+            kw[f.name] = None if a is None else (a.copy() if a.ndim else a.item())
+    return Specimen(**kw)
+
+
 def save(run, path: str) -> None:
     """Write ``run``'s state and specimen to ``path`` (an .npz), atomically."""
     from .files import atomic_write_bytes
 
-    out = {"format": np.array(FORMAT), "specimen.positions": run.specimen.positions,
-           "specimen.cell": run.specimen.cell}
+    out = {"format": np.array(FORMAT)}
+    out.update(specimen_arrays(run.specimen))
     out.update(state_arrays(run.state))
     buf = _io.BytesIO()
     np.savez(buf, **out)
@@ -110,10 +133,11 @@ def restore(run_dir: str, observers=(), comm=None):
     if int(z.get("format", -1)) != FORMAT:
         raise InputError(f"{cpath}: checkpoint format {z.get('format')} is not {FORMAT} (written by another "
                          "version of ncdtruss); run from the start")
+    sp = specimen_from_arrays(z)
     s = cfg.specimen
-    sp = Specimen(z["specimen.positions"], z["specimen.cell"], s.nx, s.ny, s.ax, s.ay)
-    if len(sp.positions) != sp.nx * sp.ny:
-        raise InputError(f"{cpath}: {len(sp.positions)} particles do not fit the config's {sp.nx} x {sp.ny} cells")
+    if (sp.ax, sp.ay) != (s.ax, s.ay) or (sp.cell is not None and (sp.nx, sp.ny) != (s.nx, s.ny)):
+        raise InputError(f"{cpath}: the checkpoint's specimen ({sp.n} particles, cells {sp.ax} x {sp.ay}) does not "
+                         f"belong to {os.path.join(run_dir, 'config.toml')}")
     return Run(cfg, sp, observers, comm=comm, state=state_from_arrays(z))
 
 

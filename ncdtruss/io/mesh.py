@@ -73,7 +73,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..bonds import Bonds, pair_keys
+from ..bonds import Bonds, bond_vectors, pair_keys
 from ..errors import InputError
 
 # data that read_network interprets itself (not passed on as fields)
@@ -230,6 +230,12 @@ def _err(name, what):
     return InputError(f"{name}: {what}")
 
 
+def _first(mask):
+    """The index of the first True in a 1-D boolean array, or None when there is none."""
+    hits = np.flatnonzero(mask)
+    return int(hits[0]) if hits.size else None
+
+
 def _int_array(a, name, label, what):
     """Integer-valued data (Gmsh stores every field as float) as int64."""
     a = np.asarray(a)
@@ -240,9 +246,8 @@ def _int_array(a, name, label, what):
     if a.dtype.kind in "iub":
         return a.astype(np.int64)
     f = np.asarray(a, float)
-    bad = ~(np.isfinite(f) & (f == np.round(f)))
-    if bad.any():
-        k = int(np.flatnonzero(bad)[0])
+    k = _first(~(np.isfinite(f) & (f == np.round(f))))
+    if k is not None:
         raise _err(name, f"{label} {what!r} of {label.split()[0]} {k} is {f[k]!r}; expected an integer")
     return f.astype(np.int64)
 
@@ -253,34 +258,86 @@ def _column(a):
 
 
 def _describe(counts):
+    """{cell type: count} as words, e.g. "1 vertex, 2 triangle"."""
     return ", ".join(f"{n} {t}" for t, n in counts.items())
 
 
 def network_from_mesh(mesh, period=None, *, name="mesh", row_tol=None, isolated=None) -> Network:
     """The network of a ``meshio.Mesh`` already in memory (``name`` is used in messages);
-    see :func:`read_network`."""
+    see :func:`read_network`.
+
+    The steps, each checking what it reads (so the first thing wrong in a file is the
+    error): the points, the line cells and their data, the ghost points and which points
+    are particles, the period, the particle each ghost images, the segments between
+    particles with their seam shifts and lengths, the collapse of a seam bond's two image
+    segments into one bond, isolated particles, rest lengths and boundary rows."""
+    x, scale = _points(mesh, name)
+    npt = len(x)
+    cells = _line_cells(mesh, name, npt)
+    cdat = _cell_data(mesh, cells.blocks, name)
+    pdat = _point_data(mesh, name, npt)
+    ghost = _ghost_flags(name, pdat, npt)
+    keep = _particle_mask(ghost, cells)
+    kept = np.flatnonzero(keep)                  # particle k is point kept[k] of the file
+    X = x[kept]
+    L, how = _period(name, period, mesh, cdat)
+    owner = _owners(name, x, ghost, keep, pdat, L, how, scale)
+    seg = _segments(name, cells, owner, kept, ghost)
+    shift = _shifts(name, seg, cdat, X, L)
+    _check_bond_ids(name, seg, cdat)
+    d = _lengths(name, seg, shift, X, L, how)
+    first = _bond_cells(name, seg, shift, len(kept))
+    i, j, s = seg.lo[first], seg.hi[first], shift[first]
+    _check_isolated(name, isolated, pdat, cdat, kept, i, j)
+    d0 = _rest_lengths(name, cdat, first, d, cells.ids)
+    bottom, top, rows = _rows(name, pdat, kept, X, row_tol)
+    pd, cd, fd = _other_fields(mesh, pdat, cdat, kept, first)
+    return Network(X, i.astype(np.int64), j.astype(np.int64), s.astype(np.int64), d0, bottom, top,
+                   float(L), pd, cd, fd, rows, kept.astype(np.int64), name)
+
+
+def _points(mesh, name):
+    """The file's points as (x, scale): x (npt, 2) float, the x, y of every point (ax), checked
+    to be finite and 2D (z = 0 up to 1e-12 · scale); scale = max(1, largest |coordinate|) (ax)."""
     pts = np.asarray(mesh.points, dtype=float)
     if pts.size == 0:
         raise _err(name, "no points; a network is points (the particles) joined by line cells (the bonds)")
     if pts.ndim != 2 or pts.shape[1] not in (2, 3):
         raise _err(name, f"points of shape {pts.shape}; expected 2D points (n, 2) or (n, 3) with z = 0")
-    npt = len(pts)
-    bad = ~np.isfinite(pts).all(axis=1)
-    if bad.any():
-        k = int(np.flatnonzero(bad)[0])
+    k = _first(~np.isfinite(pts).all(axis=1))
+    if k is not None:
         raise _err(name, f"point {k} has a non-finite coordinate {tuple(pts[k].tolist())}; every coordinate "
                          "must be a finite number")
-    scale = max(1.0, float(np.abs(pts).max())) if npt else 1.0
+    scale = max(1.0, float(np.abs(pts).max()))
     if pts.shape[1] == 3:
         zbad = np.abs(pts[:, 2]) > 1e-12 * scale
-        if zbad.any():
-            k = int(np.flatnonzero(zbad)[0])
+        k = _first(zbad)
+        if k is not None:
             raise _err(name, f"point {k} has z = {pts[k, 2]:.6g}; a network is 2D: every point needs z = 0 "
                              f"({int(zbad.sum())} point(s) have z != 0)")
-    x = np.ascontiguousarray(pts[:, :2])
+    return np.ascontiguousarray(pts[:, :2]), scale
 
-    # -- the line cells ---------------------------------------------------------------------
-    ends, ids, mids, line_blocks, ignored = [], [], [], [], {}
+
+@dataclass
+class _LineCells:
+    """The file's line and line3 cells (the bonds as drawn), in meshio's order.
+
+    ends   : (m, 2) int64, the point indices of each cell's two end nodes (a line3's first two)
+    ids    : (m,) int64, each cell's index over all cell blocks (the cell id in messages)
+    middle : (m3,) int64, the middle nodes of the line3 cells
+    blocks : the indices of the cell blocks they come from (to pick their cell data)
+    """
+
+    ends: np.ndarray
+    ids: np.ndarray
+    middle: np.ndarray
+    blocks: list
+
+
+def _line_cells(mesh, name, npt) -> _LineCells:
+    """The line and line3 cells of ``mesh``, checked to join existing points; every other cell
+    type is left out with one UserWarning (for the caller of read_network / network_from_mesh)."""
+    ends, ids, mids, blocks, ignored = [], [], [], [], {}
     offset = 0
     for bk, block in enumerate(mesh.cells):
         data = np.asarray(block.data)
@@ -288,7 +345,7 @@ def network_from_mesh(mesh, period=None, *, name="mesh", row_tol=None, isolated=
         if block.type in ("line", "line3") and nc:
             ends.append(data[:, :2].astype(np.int64))
             ids.append(offset + np.arange(nc))
-            line_blocks.append(bk)
+            blocks.append(bk)
             if block.type == "line3":
                 mids.append(data[:, 2].astype(np.int64))
         elif nc:
@@ -300,193 +357,281 @@ def network_from_mesh(mesh, period=None, *, name="mesh", row_tol=None, isolated=
                          "(or 'line3') cells")
     if ignored:
         warnings.warn(f"{name}: ignored {_describe(ignored)} cell(s); only line and line3 cells are bonds",
-                      UserWarning, stacklevel=3)
-    c = np.concatenate(ends)
-    cid = np.concatenate(ids)
-    mid = np.concatenate(mids) if mids else np.zeros(0, np.int64)
-    out = ((c < 0) | (c >= npt)).any(axis=1)
-    if out.any():
-        k = int(np.flatnonzero(out)[0])
-        raise _err(name, f"cell {cid[k]} joins points {c[k, 0]} and {c[k, 1]}, but the file has points "
+                      UserWarning, stacklevel=4)
+    cells = _LineCells(np.concatenate(ends), np.concatenate(ids),
+                       np.concatenate(mids) if mids else np.zeros(0, np.int64), blocks)
+    c = cells.ends
+    k = _first(((c < 0) | (c >= npt)).any(axis=1))
+    if k is not None:
+        raise _err(name, f"cell {cells.ids[k]} joins points {c[k, 0]} and {c[k, 1]}, but the file has points "
                          f"0..{npt - 1} only (a bond to a missing point)")
-    if ((mid < 0) | (mid >= npt)).any():
+    if ((cells.middle < 0) | (cells.middle >= npt)).any():
         raise _err(name, f"a line3 cell has a middle node outside the points 0..{npt - 1}")
-    cdat = {}
+    return cells
+
+
+def _cell_data(mesh, blocks, name="mesh"):
+    """The cell data given on every line block, one row per line cell: {name: (m, ...) array};
+    an error naming the field when a block's data has not one row per cell."""
+    out = {}
     for key, arrays in mesh.cell_data.items():
-        if all(bk < len(arrays) for bk in line_blocks):
-            cdat[key] = _column(np.concatenate([np.asarray(arrays[bk]) for bk in line_blocks]))
+        if not all(bk < len(arrays) for bk in blocks):
+            continue
+        for bk in blocks:
+            if len(arrays[bk]) != len(mesh.cells[bk].data):
+                raise _err(name, f"cell data {key!r} has {len(arrays[bk])} values for the "
+                                 f"{len(mesh.cells[bk].data)} {mesh.cells[bk].type} cells of block {bk}")
+        out[key] = _column(np.concatenate([np.asarray(arrays[bk]) for bk in blocks]))
+    return out
+
+
+def _point_data(mesh, name, npt):
+    """The point data, checked to have one row per point: {name: (npt, ...) array}."""
     pdat = {k: _column(np.asarray(v)) for k, v in mesh.point_data.items()}
     for k, v in pdat.items():
         if len(v) != npt:
             raise _err(name, f"point data {k!r} has {len(v)} values for {npt} points")
+    return pdat
 
-    # -- particles, ghosts -------------------------------------------------------------------
-    if "ghost" in pdat:
-        ghost = _int_array(pdat["ghost"], name, "point data", "ghost")
-        badg = np.abs(ghost) > 1
-        if badg.any():
-            k = int(np.flatnonzero(badg)[0])
-            raise _err(name, f"point {k} has ghost = {ghost[k]}; allowed: 0 (a particle), -1 or 1 (its image "
-                             "one period to the left or right)")
-    else:
-        ghost = np.zeros(npt, np.int64)
+
+def _ghost_flags(name, pdat, npt):
+    """(npt,) int64, point data ``ghost``: 0 for a particle, 1 / -1 for the image one period
+    L to the right / left of one (all 0 when the file has no ``ghost``)."""
+    if "ghost" not in pdat:
+        return np.zeros(npt, np.int64)
+    ghost = _int_array(pdat["ghost"], name, "point data", "ghost")
+    k = _first(np.abs(ghost) > 1)
+    if k is not None:
+        raise _err(name, f"point {k} has ghost = {ghost[k]}; allowed: 0 (a particle), -1 or 1 (its image "
+                         "one period to the left or right)")
+    return ghost
+
+
+def _particle_mask(ghost, cells):
+    """(npt,) bool, the points that are particles: not ghosts, and not used only as the middle
+    node of line3 cells."""
     keep = ghost == 0
-    if len(mid):
-        used = np.zeros(npt, bool)
-        used[c.ravel()] = True
-        only_mid = np.zeros(npt, bool)
-        only_mid[mid] = True
+    if len(cells.middle):
+        used = np.zeros(len(ghost), bool)
+        used[cells.ends.ravel()] = True
+        only_mid = np.zeros(len(ghost), bool)
+        only_mid[cells.middle] = True
         keep &= ~(only_mid & ~used)
+    return keep
+
+
+def _owners(name, x, ghost, keep, pdat, L, how, scale):
+    """(npt,) int64, the particle (its point index) each point stands for: a particle itself,
+    a ghost the particle it images (:func:`_ghost_owners`), a dropped line3 middle node -1."""
     kept = np.flatnonzero(keep)
-    n = len(kept)
-    newidx = np.full(npt, -1, np.int64)
-    newidx[kept] = np.arange(n)
-    X = x[kept]
-
-    L, how = _period(name, period, mesh, cdat)
-
-    owner = np.full(npt, -1, np.int64)           # the particle (file index) each point is
+    owner = np.full(len(x), -1, np.int64)
     owner[kept] = kept
     gp = np.flatnonzero(ghost != 0)
     if len(gp):
-        image = x[gp].copy()
-        image[:, 0] -= ghost[gp] * L
-        tol = 1e-9 * max(L, scale)
-        if "particle_id" in pdat:
-            pid = _int_array(pdat["particle_id"], name, "point data", "particle_id")[gp]
-            ok = (pid >= 0) & (pid < npt)
-            ok[ok] = keep[pid[ok]]
-            if not ok.all():
-                k = int(np.flatnonzero(~ok)[0])
-                raise _err(name, f"point {gp[k]} is a ghost (ghost = {ghost[gp[k]]}) of particle_id {pid[k]}, "
-                                 "which is not a particle point; particle_id must name a point with ghost = 0")
-            far = np.hypot(*(x[pid] - image).T) > tol
-            if far.any():
-                k = int(np.flatnonzero(far)[0])
-                raise _err(name, f"point {gp[k]} is a ghost (ghost = {ghost[gp[k]]}) of point {pid[k]} but does "
-                                 f"not sit at its image x + ghost*L (L = {L:.10g} from {how}); check the period")
-            owner[gp] = pid
-        else:
-            from scipy.spatial import cKDTree
+        owner[gp] = _ghost_owners(name, x, ghost, keep, gp, pdat, L, how, 1e-9 * max(L, scale))
+    return owner
 
-            if n == 0:
-                raise _err(name, "every point is a ghost (point data 'ghost' != 0); a network needs particles")
-            dist, near = cKDTree(X).query(image)
-            far = dist > tol
-            if far.any():
-                k = int(np.flatnonzero(far)[0])
-                raise _err(name, f"point {gp[k]} is a ghost (ghost = {ghost[gp[k]]}) but no particle sits at its "
-                                 f"image (x - ghost*L, y) with L = {L:.10g} from {how}; check the period")
-            owner[gp] = kept[near]
 
-    a, b = c[:, 0], c[:, 1]
+def _ghost_owners(name, x, ghost, keep, gp, pdat, L, how, tol):
+    """(g,) int64, the particle point of each ghost point ``gp``: named by point data
+    ``particle_id`` (checked to be a particle sitting at the ghost's x − ghost·L, y within
+    ``tol`` (ax)), else the particle found there."""
+    image = x[gp].copy()
+    image[:, 0] -= ghost[gp] * L
+    if "particle_id" in pdat:
+        pid = _int_array(pdat["particle_id"], name, "point data", "particle_id")[gp]
+        ok = (pid >= 0) & (pid < len(x))
+        ok[ok] = keep[pid[ok]]
+        k = _first(~ok)
+        if k is not None:
+            raise _err(name, f"point {gp[k]} is a ghost (ghost = {ghost[gp[k]]}) of particle_id {pid[k]}, "
+                             "which is not a particle point; particle_id must name a point with ghost = 0")
+        k = _first(np.hypot(*(x[pid] - image).T) > tol)
+        if k is not None:
+            raise _err(name, f"point {gp[k]} is a ghost (ghost = {ghost[gp[k]]}) of point {pid[k]} but does "
+                             f"not sit at its image x + ghost*L (L = {L:.10g} from {how}); check the period")
+        return pid
+    from scipy.spatial import cKDTree
+
+    kept = np.flatnonzero(keep)
+    if len(kept) == 0:
+        raise _err(name, "every point is a ghost (point data 'ghost' != 0); a network needs particles")
+    dist, near = cKDTree(x[kept]).query(image)
+    k = _first(dist > tol)
+    if k is not None:
+        raise _err(name, f"point {gp[k]} is a ghost (ghost = {ghost[gp[k]]}) but no particle sits at its "
+                         f"image (x - ghost*L, y) with L = {L:.10g} from {how}; check the period")
+    return kept[near]
+
+
+@dataclass
+class _Segments:
+    """The line cells as segments between two particles, one row per cell, (m,) int64 each.
+
+    ids         : the cell's index in the file (for messages)
+    a, b        : the point indices of its two end nodes, in the cell's order
+    na, nb      : the particles (indices into the kept points) those two ends stand for
+    ka, kb      : the ghost flags of the two end points (0: a particle, ±1: an image)
+    lo, hi      : na, nb in order, lo < hi: the bond (i, j) the segment draws
+    has_ghost   : whether an end is a ghost point
+    ghost_shift : the shift of hi relative to lo that the ghost ends give (kb − ka seen from lo)
+    """
+
+    ids: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    na: np.ndarray
+    nb: np.ndarray
+    ka: np.ndarray
+    kb: np.ndarray
+    lo: np.ndarray = field(init=False)
+    hi: np.ndarray = field(init=False)
+    has_ghost: np.ndarray = field(init=False)
+    ghost_shift: np.ndarray = field(init=False)
+
+    def __post_init__(self):
+        flip = self.na > self.nb
+        self.lo = np.where(flip, self.nb, self.na)
+        self.hi = np.where(flip, self.na, self.nb)
+        self.has_ghost = (self.ka != 0) | (self.kb != 0)
+        self.ghost_shift = np.where(flip, self.ka - self.kb, self.kb - self.ka)
+
+
+def _segments(name, cells, owner, kept, ghost) -> _Segments:
+    """The cells as segments between particles (``owner`` of each point, :func:`_owners`),
+    checked to end at particles or their images and to join two different particles."""
+    a, b = cells.ends[:, 0], cells.ends[:, 1]
     pa, pb = owner[a], owner[b]
-    if (pa < 0).any() or (pb < 0).any():
-        k = int(np.flatnonzero((pa < 0) | (pb < 0))[0])
-        raise _err(name, f"cell {cid[k]} ends at a point that is only a line3 middle node")
-    same = pa == pb
-    if same.any():
-        k = int(np.flatnonzero(same)[0])
+    k = _first((pa < 0) | (pb < 0))
+    if k is not None:
+        raise _err(name, f"cell {cells.ids[k]} ends at a point that is only a line3 middle node")
+    k = _first(pa == pb)
+    if k is not None:
         what = "itself" if a[k] == b[k] else f"point {b[k]}, an image of the same particle {pa[k]}"
-        raise _err(name, f"cell {cid[k]} joins point {a[k]} to {what}; a bond joins two different particles")
-    na, nb = newidx[pa], newidx[pb]
-    flip = na > nb
-    lo = np.where(flip, nb, na)
-    hi = np.where(flip, na, nb)
-    ka, kb = ghost[a], ghost[b]
-    has_ghost = (ka != 0) | (kb != 0)
-    geo = np.where(flip, ka - kb, kb - ka)       # shift of hi relative to lo from the ghost ends
+        raise _err(name, f"cell {cells.ids[k]} joins point {a[k]} to {what}; a bond joins two different particles")
+    particle = np.full(len(owner), -1, np.int64)      # point index -> particle index
+    particle[kept] = np.arange(len(kept))
+    return _Segments(cells.ids, a, b, particle[pa], particle[pb], ghost[a], ghost[b])
+
+
+def _shifts(name, seg, cdat, X, L):
+    """(m,) int64, each segment's seam shift s (the bond joins lo to hi's image at x_hi + s L):
+    from its ghost end, else cell data ``bond_shift`` or ``shift`` (which must agree with a
+    ghost end), else the minimum image of the particles ``X`` (n, 2); checked to be -1, 0 or 1."""
     sname = "bond_shift" if "bond_shift" in cdat else ("shift" if "shift" in cdat else None)
     if sname is not None:
         given = _int_array(cdat[sname], name, "cell data", sname)
-        clash = has_ghost & (given != geo)
-        if clash.any():
-            k = int(np.flatnonzero(clash)[0])
-            raise _err(name, f"cell {cid[k]}: cell data {sname!r} = {given[k]} but its ghost end puts the bond "
-                             f"({lo[k]}, {hi[k]}) at shift {geo[k]}; the two must agree")
-        shift = np.where(has_ghost, geo, given)
+        k = _first(seg.has_ghost & (given != seg.ghost_shift))
+        if k is not None:
+            raise _err(name, f"cell {seg.ids[k]}: cell data {sname!r} = {given[k]} but its ghost end puts the "
+                             f"bond ({seg.lo[k]}, {seg.hi[k]}) at shift {seg.ghost_shift[k]}; the two must agree")
+        shift = np.where(seg.has_ghost, seg.ghost_shift, given)
     else:
-        shift = np.where(has_ghost, geo, -np.rint((X[hi, 0] - X[lo, 0]) / L).astype(np.int64))
-    bads = np.abs(shift) > 1
-    if bads.any():
-        k = int(np.flatnonzero(bads)[0])
-        raise _err(name, f"cell {cid[k]}: bond ({lo[k]}, {hi[k]}) would have shift {shift[k]}; allowed: -1, 0, 1 "
-                         f"(particles must lie within one period L = {L:.10g} in x)")
-    if "bond_i" in cdat and "bond_j" in cdat:
-        bi = _int_array(cdat["bond_i"], name, "cell data", "bond_i")
-        bj = _int_array(cdat["bond_j"], name, "cell data", "bond_j")
-        wrong = (bi != lo) | (bj != hi)
-        if wrong.any():
-            k = int(np.flatnonzero(wrong)[0])
-            raise _err(name, f"cell {cid[k]}: cell data bond_i, bond_j = ({bi[k]}, {bj[k]}) but the cell joins "
-                             f"particles {lo[k]} and {hi[k]}; the two must agree")
-    r = X[hi] - X[lo]
-    r[:, 0] += shift * L
-    d = np.hypot(r[:, 0], r[:, 1])
-    zero = d == 0
-    if zero.any():
-        k = int(np.flatnonzero(zero)[0])
-        raise _err(name, f"cell {cid[k]} joins points {a[k]} and {b[k]}, which sit at the same place (a zero-length "
-                         "bond); bonds need a positive length")
-    long = d >= L / 2
-    if long.any():
-        k = int(np.flatnonzero(long)[0])
-        raise _err(name, f"cell {cid[k]}: bond ({lo[k]}, {hi[k]}, shift {shift[k]}) is {d[k]:.6g} long, not below "
-                         f"L/2 = {L / 2:.6g} (L = {L:.10g} from {how}); every bond must be shorter than half the "
-                         "period (its nearest image): check the period or the mesh")
+        minimum_image = -np.rint((X[seg.hi, 0] - X[seg.lo, 0]) / L).astype(np.int64)
+        shift = np.where(seg.has_ghost, seg.ghost_shift, minimum_image)
+    k = _first(np.abs(shift) > 1)
+    if k is not None:
+        raise _err(name, f"cell {seg.ids[k]}: bond ({seg.lo[k]}, {seg.hi[k]}) would have shift {shift[k]}; "
+                         f"allowed: -1, 0, 1 (particles must lie within one period L = {L:.10g} in x)")
+    return shift
 
-    # -- one bond per (i, j, shift): a seam bond may be drawn once from each end --------------
-    keys = pair_keys(lo, hi, shift, max(n, 1))
-    pend = np.where(ka == 0, na, nb)             # the particle end of a ghost segment
-    side = np.where(~has_ghost, 0, np.where((ka != 0) & (kb != 0), 3, np.where(pend == lo, 1, 2)))
-    order = np.lexsort((cid, side, keys))
+
+def _check_bond_ids(name, seg, cdat):
+    """Cell data ``bond_i``, ``bond_j`` (ncdtruss's files), when given, must name the
+    particles each cell joins."""
+    if "bond_i" not in cdat or "bond_j" not in cdat:
+        return
+    bi = _int_array(cdat["bond_i"], name, "cell data", "bond_i")
+    bj = _int_array(cdat["bond_j"], name, "cell data", "bond_j")
+    k = _first((bi != seg.lo) | (bj != seg.hi))
+    if k is not None:
+        raise _err(name, f"cell {seg.ids[k]}: cell data bond_i, bond_j = ({bi[k]}, {bj[k]}) but the cell joins "
+                         f"particles {seg.lo[k]} and {seg.hi[k]}; the two must agree")
+
+
+def _lengths(name, seg, shift, X, L, how):
+    """(m,) float, each segment's bond length |x_hi + shift·L e_x − x_lo| (ax), checked to be
+    positive and below L/2 (the nearest image)."""
+    r = bond_vectors(X, L, seg.lo, seg.hi, shift)
+    d = np.hypot(r[:, 0], r[:, 1])
+    k = _first(d == 0)
+    if k is not None:
+        raise _err(name, f"cell {seg.ids[k]} joins points {seg.a[k]} and {seg.b[k]}, which sit at the same place "
+                         "(a zero-length bond); bonds need a positive length")
+    k = _first(d >= L / 2)
+    if k is not None:
+        raise _err(name, f"cell {seg.ids[k]}: bond ({seg.lo[k]}, {seg.hi[k]}, shift {shift[k]}) is {d[k]:.6g} "
+                         f"long, not below L/2 = {L / 2:.6g} (L = {L:.10g} from {how}); every bond must be shorter "
+                         "than half the period (its nearest image): check the period or the mesh")
+    return d
+
+
+def _bond_cells(name, seg, shift, n):
+    """The cells that are the bonds, (b,) indices into the segments in file order: the first
+    cell of each (lo, hi, shift). A seam bond may be drawn as two image segments, one from
+    each end to a ghost point; they are one bond. Any other repeat is an error."""
+    keys = pair_keys(seg.lo, seg.hi, shift, max(n, 1))
+    # side 0: no ghost end; 1: from lo to hi's image; 2: from hi to lo's image; 3: ghost to ghost
+    pend = np.where(seg.ka == 0, seg.na, seg.nb)     # the particle end of a ghost segment
+    side = np.where(~seg.has_ghost, 0, np.where((seg.ka != 0) & (seg.kb != 0), 3, np.where(pend == seg.lo, 1, 2)))
+    order = np.lexsort((seg.ids, side, keys))
     ks, ss = keys[order], side[order]
     dup = np.flatnonzero((ks[1:] == ks[:-1]) & ~((ss[:-1] == 1) & (ss[1:] == 2)))
     if dup.size:
         p, q = order[dup[0]], order[dup[0] + 1]
-        first, second = sorted((int(cid[p]), int(cid[q])))
-        raise _err(name, f"cells {first} and {second} are the same bond (i, j, shift) = ({lo[p]}, {hi[p]}, "
+        first, second = sorted((int(seg.ids[p]), int(seg.ids[q])))
+        raise _err(name, f"cells {first} and {second} are the same bond (i, j, shift) = ({seg.lo[p]}, {seg.hi[p]}, "
                          f"{shift[p]}) (duplicate bonds); each bond once (a seam bond may be drawn as one segment "
                          "from each end, to ghost points)")
     _, first_cell = np.unique(keys, return_index=True)
-    first_cell = np.sort(first_cell)             # bonds in the order of their first cell
-    bi_, bj_, bs_ = lo[first_cell], hi[first_cell], shift[first_cell]
+    return np.sort(first_cell)
 
+
+def _check_isolated(name, isolated, pdat, cdat, kept, i, j):
+    """With ``isolated`` "error" (the default for a file not ncdtruss's own: point data
+    ``ghost`` and cell data ``bond_i``/``bond_j``), every particle must be in a bond (i, j)."""
     own = "ghost" in pdat and "bond_i" in cdat and "bond_j" in cdat
     mode = isolated if isolated is not None else ("keep" if own else "error")
     if mode not in ("keep", "error"):
         raise InputError(f"isolated = {isolated!r}: choose 'keep' or 'error'")
-    inbond = np.zeros(n, bool)
-    inbond[bi_] = True
-    inbond[bj_] = True
-    if mode == "error" and not inbond.all():
-        k = int(kept[np.flatnonzero(~inbond)[0]])
-        raise _err(name, f"point {k} is in no bond (no line cell uses it; {int((~inbond).sum())} such point(s)); "
-                         "every point must be a particle with a bond: remove it, or read with isolated='keep'")
+    if mode == "keep":
+        return
+    inbond = np.zeros(len(kept), bool)
+    inbond[i] = True
+    inbond[j] = True
+    k = _first(~inbond)
+    if k is not None:
+        raise _err(name, f"point {int(kept[k])} is in no bond (no line cell uses it; {int((~inbond).sum())} such "
+                         "point(s)); every point must be a particle with a bond: remove it, or read with "
+                         "isolated='keep'")
 
-    if "d0" in cdat:
-        d0 = np.asarray(cdat["d0"], float)[first_cell]
-        if d0.ndim != 1:
-            raise _err(name, f"cell data 'd0' has shape {cdat['d0'].shape}; expected one rest length per cell")
-        badd = ~(np.isfinite(d0) & (d0 > 0))
-        if badd.any():
-            k = int(first_cell[np.flatnonzero(badd)[0]])
-            raise _err(name, f"cell {cid[k]} has d0 = {d0[np.flatnonzero(badd)[0]]!r}; a rest length must be a "
-                             "positive number")
-    else:
-        d0 = d[first_cell].copy()
 
-    bottom, top, rows = _rows(name, pdat, kept, X, row_tol)
+def _rest_lengths(name, cdat, first, d, ids):
+    """(b,) float, the bonds' rest lengths d0 (ax): cell data ``d0`` of each bond's first cell
+    (``first``), checked to be positive, else the current lengths ``d`` (stress free)."""
+    if "d0" not in cdat:
+        return d[first].copy()
+    d0 = np.asarray(cdat["d0"], float)[first]
+    if d0.ndim != 1:
+        raise _err(name, f"cell data 'd0' has shape {cdat['d0'].shape}; expected one rest length per cell")
+    k = _first(~(np.isfinite(d0) & (d0 > 0)))
+    if k is not None:
+        raise _err(name, f"cell {ids[first[k]]} has d0 = {d0[k]!r}; a rest length must be a positive number")
+    return d0
 
+
+def _other_fields(mesh, pdat, cdat, kept, first):
+    """The fields that read_network does not interpret itself, as (point_data, cell_data,
+    field_data): point data per particle (rows ``kept``), cell data per bond (its first cell,
+    rows ``first``), and the size-one numeric field data as Python scalars."""
     pd = {k: v[kept] for k, v in pdat.items() if k not in _POINT_STRUCTURE}
-    cd = {k: v[first_cell] for k, v in cdat.items() if k not in _CELL_STRUCTURE}
+    cd = {k: v[first] for k, v in cdat.items() if k not in _CELL_STRUCTURE}
     fd = {}
     for k, v in mesh.field_data.items():
         v = np.asarray(v)
         if v.size == 1 and v.dtype.kind in "iuf":
             fd[k] = int(v.ravel()[0]) if v.dtype.kind in "iu" else float(v.ravel()[0])
-    return Network(X, bi_.astype(np.int64), bj_.astype(np.int64), bs_.astype(np.int64), d0, bottom, top,
-                   float(L), pd, cd, fd, rows, kept.astype(np.int64), name)
+    return pd, cd, fd
 
 
 def _period(name, period, mesh, cdat):
@@ -520,20 +665,23 @@ def _period(name, period, mesh, cdat):
 
 
 def _by_x(idx, X):
+    """The particle indices ``idx`` sorted by x (then by index)."""
     return idx[np.lexsort((idx, X[idx, 0]))]
 
 
 def _rows(name, pdat, kept, X, row_tol):
+    """(bottom, top, how): the boundary rows as particle indices sorted by x, from point data
+    ``boundary`` (how = "boundary"), else the particles within ``row_tol`` (ax; default 1e-6
+    of the height) of the lowest / highest y of ``X`` (n, 2) (how = "tolerance")."""
     if "boundary" in pdat:
         flag = _int_array(pdat["boundary"], name, "point data", "boundary")[kept]
-        bad = ~np.isin(flag, (0, 1, 2))
-        if bad.any():
-            k = int(np.flatnonzero(bad)[0])
+        k = _first(~np.isin(flag, (0, 1, 2)))
+        if k is not None:
             raise _err(name, f"point {kept[k]} has boundary = {flag[k]}; allowed: 0 (none), 1 (bottom row, "
                              "fixed in y), 2 (top row, loaded)")
         bottom, top = np.flatnonzero(flag == 1), np.flatnonzero(flag == 2)
-        for rows, what, v in ((bottom, "bottom", 1), (top, "top", 2)):
-            if len(rows) == 0:
+        for row, what, v in ((bottom, "bottom", 1), (top, "top", 2)):
+            if len(row) == 0:
                 raise _err(name, f"no {what} row: point data 'boundary' marks no particle {v} ({what}); the "
                                  "network needs a bottom row (1, fixed in y) and a top row (2, loaded)")
         return _by_x(bottom, X), _by_x(top, X), "boundary"
@@ -558,6 +706,7 @@ def _rows(name, pdat, kept, X, row_tol):
 # -- writing ---------------------------------------------------------------------------------------
 
 def _pad3(v):
+    """A field of 2-vectors (k, 2) padded to (k, 3) with z = 0 (Gmsh and VTK need 3); any other as it is."""
     if v.ndim == 2 and v.shape[1] == 2:
         return np.column_stack([v, np.zeros(len(v), v.dtype)])
     return v
@@ -579,6 +728,20 @@ def write_network(path, positions, period, i, j, shift, d0, point_data=None, cel
 
     path = os.fspath(path)
     fmt = _write_format(path, file_format)
+    net = _network_to_write(positions, period, i, j, shift, d0, bottom, top)
+    drawing = _drawing(net)
+    pd, cd = _drawn_fields(net, drawing, point_data, cell_data)
+    fd = _gmsh_groups(fmt, cd, len(drawing.cells))
+    mesh = meshio.Mesh(drawing.points, [("line", drawing.cells)], point_data=pd,
+                       cell_data={k: [v] for k, v in cd.items()}, field_data=fd)
+    _write_checked(path, mesh, fmt, net, field_data, verify)
+    return path
+
+
+def _network_to_write(positions, period, i, j, shift, d0, bottom, top) -> Network:
+    """write_network's arguments, checked (a ValueError names what is wrong), as a
+    :class:`Network`: positions (n, 2) float, i, j, shift (b,) int64, d0 (b,) float, the
+    period a float, ``bottom`` / ``top`` as given (None: not written)."""
     x = np.asarray(positions, float)
     if x.ndim != 2 or x.shape[1] != 2:
         raise ValueError(f"positions must have shape (n, 2), got {x.shape}")
@@ -590,59 +753,104 @@ def write_network(path, positions, period, i, j, shift, d0, point_data=None, cel
         raise ValueError(f"i, j, shift, d0 must have one value per bond: {len(i)}, {len(j)}, {len(shift)}, {len(d0)}")
     if b and ((i < 0).any() or (j >= n).any() or (i >= j).any() or (np.abs(shift) > 1).any()):
         raise ValueError("bonds need 0 <= i < j < n and shift in {-1, 0, 1}")
-    L = float(period)
-    seam = np.flatnonzero(shift != 0)
-    m = len(seam)
-    ghost_of = np.concatenate([j[seam], i[seam]])
-    ghost_shift = np.concatenate([shift[seam], -shift[seam]])
-    points = np.zeros((n + 2 * m, 3))
-    points[:n, :2] = x
-    points[n:, :2] = x[ghost_of]
-    points[n:, 0] += ghost_shift * L
-    cells = np.empty((b + m, 2), np.int64)
-    cells[:b, 0], cells[:b, 1] = i, j
-    cells[seam, 1] = n + np.arange(m)                 # I -> image of J
-    cells[b:, 0] = j[seam]
-    cells[b:, 1] = n + m + np.arange(m)               # J -> image of I
-    point_src = np.concatenate([np.arange(n), ghost_of])
-    cell_src = np.concatenate([np.arange(b), seam])
+    return Network(x, i, j, shift, d0, bottom, top, float(period))
 
-    pd = {"ghost": np.concatenate([np.zeros(n, np.int32), ghost_shift.astype(np.int32)]),
-          "particle_id": point_src.astype(np.int32)}
-    if bottom is not None or top is not None:
-        flag = np.zeros(n, np.int32)
-        flag[np.asarray(bottom if bottom is not None else [], np.int64)] = 1
-        flag[np.asarray(top if top is not None else [], np.int64)] = 2
-        pd["boundary"] = flag[point_src]
-    cd = {"bond_i": i[cell_src].astype(np.int32), "bond_j": j[cell_src].astype(np.int32),
-          "bond_shift": shift[cell_src].astype(np.int32), "d0": d0[cell_src], "period": np.full(b + m, L)}
-    for data, count, src, out, reserved, what in ((point_data, n, point_src, pd, _WRITTEN_POINT, "point"),
-                                                  (cell_data, b, cell_src, cd, _WRITTEN_CELL, "cell")):
-        for k, v in (data or {}).items():
-            if k in reserved:
-                raise ValueError(f"{what} data {k!r} is written by write_network itself")
-            v = np.asarray(v)
-            if len(v) != count:
-                raise ValueError(f"{what} data {k!r} has {len(v)} rows; expected {count}")
-            out[k] = _pad3(v)[src]
-    fd = {}
-    if fmt in ("gmsh", "gmsh22"):
-        # every bond in one physical group, named "bonds"; meshio takes field data as Gmsh's names
-        cd["gmsh:physical"] = np.ones(b + m, np.int32)
-        cd["gmsh:geometrical"] = np.ones(b + m, np.int32)
-        fd = {"bonds": np.array([1, 1])}
-    mesh = meshio.Mesh(points, [("line", cells)], point_data=pd, cell_data={k: [v] for k, v in cd.items()},
-                       field_data=fd)
-    d = os.path.dirname(os.path.abspath(path))
-    os.makedirs(d, exist_ok=True)
+
+@dataclass
+class _Drawing:
+    """io/series.py's drawing of a network of n particles and b bonds, ms of them seam bonds
+    (shift != 0): particles are points 0 … n−1; a seam bond is drawn as two image segments,
+    I → image of J and J → image of I, to ghost points appended after the particles.
+
+    points    : (n + 2 ms, 3) float, the points (z = 0) (ax)
+    cells     : (b + ms, 2) int64, the line cells: cell k draws bond k (a seam bond's first
+                segment), the seam bonds' second segments follow
+    ghost     : (n + 2 ms,) int32, point data ``ghost``: 0 for a particle, ±1 for an image
+    point_src : (n + 2 ms,) the particle each point draws
+    cell_src  : (b + ms,) the bond each cell draws
+    """
+
+    points: np.ndarray
+    cells: np.ndarray
+    ghost: np.ndarray
+    point_src: np.ndarray
+    cell_src: np.ndarray
+
+
+def _drawing(net) -> _Drawing:
+    """The points and line cells that draw ``net`` (:class:`_Drawing`)."""
+    n, b = net.n, len(net)
+    seam = np.flatnonzero(net.shift != 0)
+    ms = len(seam)
+    ghost_of = np.concatenate([net.j[seam], net.i[seam]])     # the particle each ghost point images
+    ghost_shift = np.concatenate([net.shift[seam], -net.shift[seam]])
+    points = np.zeros((n + 2 * ms, 3))
+    points[:n, :2] = net.positions
+    points[n:, :2] = net.positions[ghost_of]
+    points[n:, 0] += ghost_shift * net.period
+    cells = np.empty((b + ms, 2), np.int64)
+    cells[:b, 0], cells[:b, 1] = net.i, net.j
+    cells[seam, 1] = n + np.arange(ms)                # I -> image of J
+    cells[b:, 0] = net.j[seam]
+    cells[b:, 1] = n + ms + np.arange(ms)             # J -> image of I
+    return _Drawing(points, cells, np.concatenate([np.zeros(n, np.int32), ghost_shift.astype(np.int32)]),
+                    np.concatenate([np.arange(n), ghost_of]), np.concatenate([np.arange(b), seam]))
+
+
+def _drawn_fields(net, drawing, point_data, cell_data):
+    """(point data, cell data) of the drawing: what write_network always writes (module
+    docstring), then the caller's fields, each point / cell getting its particle's / bond's row."""
+    psrc, csrc = drawing.point_src, drawing.cell_src
+    pd = {"ghost": drawing.ghost, "particle_id": psrc.astype(np.int32)}
+    if net.bottom is not None or net.top is not None:
+        flag = np.zeros(net.n, np.int32)
+        flag[np.asarray(net.bottom if net.bottom is not None else [], np.int64)] = 1
+        flag[np.asarray(net.top if net.top is not None else [], np.int64)] = 2
+        pd["boundary"] = flag[psrc]
+    cd = {"bond_i": net.i[csrc].astype(np.int32), "bond_j": net.j[csrc].astype(np.int32),
+          "bond_shift": net.shift[csrc].astype(np.int32), "d0": net.d0[csrc], "period": np.full(len(csrc), net.period)}
+    _copy_fields(pd, point_data, net.n, psrc, _WRITTEN_POINT, "point")
+    _copy_fields(cd, cell_data, len(net), csrc, _WRITTEN_CELL, "cell")
+    return pd, cd
+
+
+def _copy_fields(out, data, count, src, reserved, what):
+    """Add the caller's ``what`` ("point" or "cell") data, ``count`` rows each, to ``out``:
+    drawn point / cell k gets row ``src[k]`` (2-vectors padded to 3)."""
+    for k, v in (data or {}).items():
+        if k in reserved:
+            raise ValueError(f"{what} data {k!r} is written by write_network itself")
+        v = np.asarray(v)
+        if len(v) != count:
+            raise ValueError(f"{what} data {k!r} has {len(v)} rows; expected {count}")
+        out[k] = _pad3(v)[src]
+
+
+def _gmsh_groups(fmt, cd, count):
+    """For Gmsh, every one of the ``count`` cells in one physical group, named "bonds" (cell
+    data added to ``cd``); returns the field data (meshio writes it as Gmsh's group names)."""
+    if fmt not in ("gmsh", "gmsh22"):
+        return {}
+    cd["gmsh:physical"] = np.ones(count, np.int32)
+    cd["gmsh:geometrical"] = np.ones(count, np.int32)
+    return {"bonds": np.array([1, 1])}
+
+
+def _write_checked(path, mesh, fmt, net, field_data, verify):
+    """meshio.write ``mesh`` to ``path`` (a .vtu gets ``field_data`` and L too); with ``verify``
+    read it back (:func:`_lost`). A format that cannot hold ``net`` is an InputError, its file
+    removed; what meshio printed becomes one UserWarning (for write_network's caller)."""
+    import meshio
+
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     before = _stat(path)
     said = _io.StringIO()
     try:
         with contextlib.redirect_stdout(said), contextlib.redirect_stderr(said):
             meshio.write(path, mesh, file_format=fmt)
         if fmt == "vtu":
-            _vtu_field_data(path, {**(field_data or {}), "L": L})
-        problem = _lost(path, _READ_FORMAT.get(fmt, fmt), x, L, i, j, shift, d0, bottom, top) if verify else None
+            _vtu_field_data(path, {**(field_data or {}), "L": net.period})
+        problem = _lost(path, _READ_FORMAT.get(fmt, fmt), net) if verify else None
     except Exception as e:  # meshio's WriteError, or a writer that cannot take line cells
         text = " ".join(str(e).split())
         if isinstance(e, meshio.WriteError) and text.startswith("Unknown format"):
@@ -656,8 +864,7 @@ def write_network(path, positions, period, i, j, shift, d0, point_data=None, cel
                          + (f" (meshio said: {said[:300]})" if said else "")
                          + "; write .vtu, .vtk, .xdmf or .msh instead") from None
     if said:
-        warnings.warn(f"{path}: meshio said: {said}", UserWarning, stacklevel=2)
-    return path
+        warnings.warn(f"{path}: meshio said: {said}", UserWarning, stacklevel=3)
 
 
 # what reads the formats write_network writes
@@ -665,6 +872,7 @@ _READ_FORMAT = {"gmsh22": "gmsh", "vtk42": "vtk", "vtk51": "vtk"}
 
 
 def _stat(path):
+    """(mtime, size, inode) of ``path``, None when there is no such file: tells whether we wrote it."""
     try:
         st = os.stat(path)
     except OSError:
@@ -672,21 +880,22 @@ def _stat(path):
     return (st.st_mtime_ns, st.st_size, st.st_ino)
 
 
-def _lost(path, fmt, x, L, i, j, shift, d0, bottom, top):
-    """What of the network a written file does not give back (None: everything)."""
+def _lost(path, fmt, net):
+    """What of the network ``net`` (as :func:`_network_to_write` gives it) the file written
+    does not give back (None: everything)."""
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            back = network_from_mesh(_read_mesh(path, fmt), L, name=path, isolated="keep")
+            back = network_from_mesh(_read_mesh(path, fmt), net.period, name=path, isolated="keep")
     except InputError as e:
         return f"read back, {str(e)[len(path) + 2:] if str(e).startswith(path) else e}"
-    if back.n != len(x) or not np.array_equal(back.positions, x):
-        return f"the particles do not come back ({back.n} points for {len(x)} particles)"
-    if not (np.array_equal(back.i, i) and np.array_equal(back.j, j) and np.array_equal(back.shift, shift)):
-        return f"the bonds do not come back ({len(back)} for {len(i)})"
-    if not np.array_equal(back.d0, d0):
+    if back.n != net.n or not np.array_equal(back.positions, net.positions):
+        return f"the particles do not come back ({back.n} points for {net.n} particles)"
+    if not (np.array_equal(back.i, net.i) and np.array_equal(back.j, net.j) and np.array_equal(back.shift, net.shift)):
+        return f"the bonds do not come back ({len(back)} for {len(net)})"
+    if not np.array_equal(back.d0, net.d0):
         return "the rest lengths d0 do not come back (the format keeps no cell data 'd0')"
-    for rows, got, what in ((bottom, back.bottom, "bottom"), (top, back.top, "top")):
+    for rows, got, what in ((net.bottom, back.bottom, "bottom"), (net.top, back.top, "top")):
         if rows is not None and not np.array_equal(np.sort(np.asarray(rows, np.int64)), np.sort(got)):
             return f"the {what} row does not come back (no point data 'boundary')"
     return None

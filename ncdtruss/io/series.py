@@ -399,6 +399,28 @@ class SeriesWriter:
             os.makedirs(os.path.join(self.outdir, VTU_DIR), exist_ok=True)
 
 
+# bytes per bond of one written state (measured on the default specimen with every field:
+# a VTU state 51 kB, an HDF5 group 42 kB and its XDMF text 4.3 kB for 321 bonds)
+BYTES_PER_BOND = {"vtu": 160.0, "xdmf": 145.0}
+
+
+def estimate_size(cfg, particles, bonds):
+    """(states, bytes per state, bytes) the time series of ``cfg`` will take, or None
+    when it writes none. States: the output grid's (every ``output.every``-th), a third
+    more for the avalanche rounds of the relaxed and event schemes; fewer fields scale
+    the size down."""
+    o = cfg.output
+    if not o.write:
+        return None
+    grid = (len(cfg.load.resolved_targets()) - 1) * cfg.load.increments + 1
+    if cfg.scheme.name != "staggered":
+        grid = int(grid * 4 / 3)
+    states = grid // o.every + 1
+    fraction = (len(o.fields) + 4) / (len(SERIES_FIELDS) + 4) if o.fields else 1.0
+    per_state = fraction * bonds * sum(BYTES_PER_BOND[f] for f in o.write)
+    return states, per_state, states * per_state
+
+
 def observers_for(cfg, outdir):
     """The observers ``ncdtruss run`` passes to the run: a :class:`SeriesWriter` if
     ``cfg.output.write`` names formats, else none (nothing computed, nothing written)."""
