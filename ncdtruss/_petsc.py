@@ -153,6 +153,7 @@ EVENT_NAMES = {
     "descent": "ncd: descent path",         # the energy-descent continuation
     "records": "ncd: records",              # one record per equilibrium state
     "output": "ncd: output",                # observers: series, flushes, checkpoints
+    "batch_solve": "ncd: batch LU solves",  # the batch engine's per-lane LU solves (chord or new)
 }
 _EVENTS = {}
 

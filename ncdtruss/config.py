@@ -29,6 +29,7 @@ CONTROLS = ("stress", "strain")
 REATTACH = ("immediate", "after_leaving")
 STRESS_UNITS = ("raw", "normalized")
 LINEAR = ("auto", "lu", "mumps", "gamg")
+ENGINES = ("auto", "snes")
 SERIES_FORMATS = ("xdmf", "vtu")
 # fields of the time series: point fields, then cell (bond) fields
 SERIES_FIELDS = ("displacement", "particle_id", "boundary", "net_force",
@@ -93,6 +94,9 @@ class SolverConfig:
                                  # fallback), "auto": LU up to direct_max_dofs unknowns, GAMG above
                                  # (MUMPS instead of LU on several MPI ranks)
     direct_max_dofs: int = 30000  # "auto": largest system solved directly (~120 x 120 particles)
+    engine: str = "auto"         # "auto": the event scheme of a serial run with a direct solve goes through
+                                 # the batch engine (ncdtruss.batch; ensembles batch their specimens);
+                                 # "snes": always the scalar path (SNES, every -ncd_snes_* option)
 
 
 @dataclass
@@ -167,6 +171,7 @@ class Config:
         _check(all(f in SERIES_FIELDS for f in o.fields), "output.fields", o.fields,
                f"a list of fields from {SERIES_FIELDS}")
         _check(so.linear in LINEAR, "solver.linear", so.linear, f"one of {LINEAR}")
+        _check(so.engine in ENGINES, "solver.engine", so.engine, f"one of {ENGINES}")
         _check(so.direct_max_dofs >= 0, "solver.direct_max_dofs", so.direct_max_dofs, "an integer >= 0")
         _check(so.continuation_steps >= 0, "solver.continuation_steps", so.continuation_steps, "an integer >= 0")
         return self
@@ -187,7 +192,7 @@ class Config:
 
 # the allowed values of the keys that take one of a few names
 CHOICES = {"load.control": CONTROLS, "load.stress_units": STRESS_UNITS, "scheme.name": SCHEMES,
-           "scheme.reattach": REATTACH, "solver.linear": LINEAR, "output.write": SERIES_FORMATS,
+           "scheme.reattach": REATTACH, "solver.linear": LINEAR, "solver.engine": ENGINES, "output.write": SERIES_FORMATS,
            "output.fields": SERIES_FIELDS}
 
 

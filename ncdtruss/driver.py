@@ -102,7 +102,7 @@ class Run:
         return dict(linear=self.cfg.solver.linear, direct_max_dofs=self.cfg.solver.direct_max_dofs, comm=self.comm)
 
     # -- observers ---------------------------------------------------------------------
-    def _notify(self, method, *args):
+    def notify(self, method, *args):
         with event("output"):
             for ob in self.observers:
                 fn = getattr(ob, method, None)
@@ -110,7 +110,10 @@ class Run:
                     fn(self, *args)
 
     def notify_state(self, row):
-        self._notify("on_state", row)
+        self.notify("on_state", row)
+
+    def notify_increment(self, done, total):
+        self.notify("on_increment", done, total)
 
     # -- the load loop -------------------------------------------------------------------
     def _moduli(self, st):
@@ -144,19 +147,26 @@ class Run:
                 continue
             self.advance(self, st, start, target, b, k, ends)
             st.position = (b, k)
-            self._notify("on_increment", done, total)
+            self.notify_increment(done, total)
 
-    def run(self):
+    def run(self, first=None, started=False):
         """Run the load history from the start, or from the state's position (a restart);
         returns the :class:`~ncdtruss.records.Result`. Every computed state is kept
         whatever ends the run; an unexpected exception (a bug) is re-raised after the
-        observers were closed, with ``st.outcome`` set."""
+        observers were closed, with ``st.outcome`` set.
+
+        ``first``: a callable ``first(run, state)`` run before the rest of the history (the
+        batch engine hands over a specimen in the middle of an increment this way);
+        ``started``: the observers have been told the run started."""
         t0 = time.perf_counter()
         st = self.state
-        self._notify("start")
+        if not started:
+            self.notify("start")
         try:
             if st.moduli is None:
                 self._moduli(st)
+            if first is not None:
+                first(self, st)
             self._history(st)
             st.outcome = st.outcome or COMPLETED
         except RunEnded as e:
@@ -171,7 +181,7 @@ class Run:
         return self.result(time.perf_counter() - t0)
 
     def _close(self):
-        self._notify("close")
+        self.notify("close")
         self.topology.drop(self.state)
 
     def result(self, wall: float = 0.0):

@@ -37,6 +37,24 @@ SNES_ATOL = 1e-12
 RESIDUAL_FLOOR = 1e-9
 
 
+def newton_tolerances(x, d0, ndof, c0):
+    """Newton's absolute tolerance and the accept-at-floor level (c0) of a system of
+    ``ndof`` unknowns at positions x (n, 2) with bond rest lengths d0.
+
+    The residual's rounding floor: each bond force carries an error of about
+    c0 eps |x| / d0 (positions of magnitude |x| are subtracted), and the 2-norm sums
+    ndof of them, so it grows like sqrt(ndof) |x|: ~1e-14 c0 at 10 x 10 particles,
+    1.3e-10 c0 measured at 1000 x 1000. Newton's absolute tolerance stays above it
+    (unchanged at paper size, where SNES_ATOL is larger), and so does the floor at
+    which a stalled state is accepted.
+    """
+    extent = float(np.abs(x).max()) if np.size(x) else 0.0
+    d0 = float(np.mean(d0)) if len(d0) else 1.0
+    rounding = 2.0 * np.finfo(float).eps * np.sqrt(max(ndof, 1)) * extent / d0
+    atol = c0 * max(SNES_ATOL, rounding)
+    return atol, max(RESIDUAL_FLOOR * c0, 10.0 * atol)
+
+
 class TrussProblem:
     """Residual, Jacobian and energy of one bond set.
 
@@ -77,20 +95,7 @@ class TrussProblem:
         self._setup_rows()
 
     def _tolerances(self):
-        """Newton's absolute tolerance and the accept-at-floor level (c0).
-
-        The residual's rounding floor: each bond force carries an error of about
-        c0 eps |x| / d0 (positions of magnitude |x| are subtracted), and the 2-norm sums
-        ndof of them, so it grows like sqrt(ndof) |x|: ~1e-14 c0 at 10 x 10 particles,
-        1.3e-10 c0 measured at 1000 x 1000. Newton's absolute tolerance stays above it
-        (unchanged at paper size, where SNES_ATOL is larger), and so does the floor at
-        which a stalled state is accepted.
-        """
-        extent = float(np.abs(self.base_x).max()) if self.base_x.size else 0.0
-        d0 = float(np.mean(self.bd0)) if len(self.bd0) else 1.0
-        rounding = 2.0 * np.finfo(float).eps * np.sqrt(max(self.ndof, 1)) * extent / d0
-        self.atol = self.c0 * max(SNES_ATOL, rounding)
-        self.floor = max(RESIDUAL_FLOOR * self.c0, 10.0 * self.atol)
+        self.atol, self.floor = newton_tolerances(self.base_x, self.bd0, self.ndof, self.c0)
 
     def _setup_rows(self):
         """The bonds, CSR pattern and residual scatter map of the rows this process owns."""

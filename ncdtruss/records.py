@@ -59,6 +59,11 @@ def record_state(run, st, branch, increment, rnd, elastic=False) -> dict:
     non-finite value and, under stress control, on |ε22| past the runaway strain."""
     with event("records"):
         row = _row(run, st, branch, increment, rnd, elastic)
+    return append_row(run, st, row)
+
+
+def append_row(run, st, row) -> dict:
+    """Append ``row`` to the records (after the checks of :func:`record_state`)."""
     if not all(math.isfinite(v) for k, v in row.items() if isinstance(v, float)
                and not (k == "sigma22_norm" and run.vfe == 0)):
         raise RunEnded(SOLVER_FAILURE, f"non-finite value in the state at load {st.load:.6g}")
@@ -74,8 +79,15 @@ def record_state(run, st, branch, increment, rnd, elastic=False) -> dict:
 def _row(run, st, branch, increment, rnd, elastic):
     problem, _ = run.topology.get(st)
     force, sigma = run.control.force_and_sigma(st, problem)
-    h = run.height(st.x)
     u = problem.energy(problem.pack(st.x, st.period))
+    return make_row(run, st, branch, increment, rnd, elastic, force, sigma, u, problem.dm.n_rattlers,
+                    len(st.bonds))
+
+
+def make_row(run, st, branch, increment, rnd, elastic, force, sigma, u, rattlers, nbonds) -> dict:
+    """The record of state ``st`` given its top-row force F (c0), σ22 (c0/ax), energy U
+    (c0 ax), rattler and bond counts; adds this step's external work to ``st.work``."""
+    h = run.height(st.x)
     if st.records:
         prev = st.records[-1]
         if elastic:
@@ -87,9 +99,9 @@ def _row(run, st, branch, increment, rnd, elastic):
     return dict(state=len(st.records), branch=branch, increment=increment, round=rnd, load=st.load,
                 sigma22=sigma, sigma22_norm=sigma / run.vfe if run.vfe > 0 else math.nan, F=force, L=st.period,
                 H=h, eps11=math.log(st.period / l0), eps22=math.log(h / run.h0), eps11_eng=st.period / l0 - 1.0,
-                eps22_eng=h / run.h0 - 1.0, bonds=len(st.bonds), rattlers=problem.dm.n_rattlers,
-                detachments=st.detachments, attachments=st.attachments, U=u, W=st.work, E_det=st.e_det,
-                D=st.work - u, newton_its=st.newton_its, rung=st.rung)
+                eps22_eng=h / run.h0 - 1.0, bonds=nbonds,
+                rattlers=rattlers, detachments=st.detachments, attachments=st.attachments, U=u, W=st.work,
+                E_det=st.e_det, D=st.work - u, newton_its=st.newton_its, rung=st.rung)
 
 
 @dataclass

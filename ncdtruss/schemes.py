@@ -42,11 +42,14 @@ def settle(run, st, load, branch, increment, elastic=False) -> None:
     record_state(run, st, branch, increment, 0, elastic)
     st.new_avalanche = True
     changed = update_bonds(run, st)
-    if not run.relax:
-        return
-    rnd = 0
-    # an update that only attached bonds (at zero strain) leaves the equilibrium and
-    # every event test as they were: no re-solve is needed
+    if run.relax:
+        avalanche(run, st, load, branch, increment, changed)
+
+
+def avalanche(run, st, load, branch, increment, changed, rnd=0) -> None:
+    """Re-solve at ``load`` and update again while the last update detached a bond (after
+    round ``rnd``): an update that only attached bonds (at zero strain) leaves the
+    equilibrium and every event test as they were, so no re-solve is needed."""
     while changed and st.last_detached:
         rnd += 1
         if rnd > run.cfg.scheme.max_rounds:
@@ -109,16 +112,16 @@ def candidates(run, st):
         return ci[new], cj[new], cs[new]
 
 
-def advance_event(run, st, start, target, branch, increment, ends) -> None:
+def advance_event(run, st, start, target, branch, increment, ends, elastic=False) -> None:
     """``event``: from the equilibrium at ``start`` to ``target`` (see the module docstring);
     each root-finding evaluation is one Newton solve warm-started from the nearer end of
-    the bracket."""
+    the bracket. ``elastic``: the states since the last record are joined by an elastic
+    path (a run that comes here in the middle of an increment)."""
     sc = run.cfg.scheme
     span = abs(ends[1] - ends[0])
     hmax, tol = sc.max_step * span, sc.load_tol * span
     sgn = 1.0 if target > start else -1.0
     cur, step, halvings = start, hmax, 0
-    elastic = False  # the states since the last record are joined by an elastic path
     while True:
         remaining = abs(target - cur)
         if remaining <= 1e-15 * max(span, 1.0):

@@ -14,6 +14,7 @@ from __future__ import annotations
 import csv
 import os
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Optional
 
 import numpy as np
@@ -57,7 +58,7 @@ class Specimen:
         """Initial period L0 (nx * ax for a grid)."""
         return self.period if self.period is not None else self.nx * self.ax
 
-    @property
+    @cached_property
     def bottom(self) -> np.ndarray:
         """Indices of the bottom-row particles (u_y = 0), in increasing x-cell order."""
         if self.bottom_ids is not None:
@@ -65,7 +66,7 @@ class Specimen:
         idx = np.flatnonzero(self.cell[:, 1] == 0)
         return idx[np.argsort(self.cell[idx, 0], kind="stable")]
 
-    @property
+    @cached_property
     def top(self) -> np.ndarray:
         """Indices of the top-row particles (loaded)."""
         if self.top_ids is not None:

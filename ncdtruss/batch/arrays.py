@@ -1,0 +1,123 @@
+"""The lanes of a batch as concatenated arrays, and the kernels over all of them at once.
+
+Every array over pairs (or particles, or unknowns) of all lanes is the lanes' arrays one
+after the other; ``pair_lane`` and the offsets say which lane a row belongs to. One
+numpy call then evaluates the bond geometry, the residual, the event functions and the
+energies of every specimen of the batch, so the Python cost of a step is shared by the
+batch (the element kernels are those of :mod:`ncdtruss.element`).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .._petsc import event
+from ..element import element_forces, element_tangents
+
+
+def _offsets(sizes):
+    return np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+
+
+class BatchArrays:
+    """Concatenation of the lanes' pair sets and DOF maps (rebuilt when a lane's changes)."""
+
+    def __init__(self, lanes):
+        self.lanes = lanes
+        B = len(lanes)
+        self.po = _offsets([ln.specimen.n for ln in lanes])           # particle offsets
+        self.pa = _offsets([len(ln.pairs) for ln in lanes])           # pair offsets
+        self.do = _offsets([ln.solver.ndof for ln in lanes])          # unknown offsets
+        lane_of = np.repeat(np.arange(B), np.diff(self.pa))
+        self.pair_lane = lane_of
+        cat = np.concatenate
+        self.pi = cat([ln.pairs.i + self.po[k] for k, ln in enumerate(lanes)])
+        self.pj = cat([ln.pairs.j + self.po[k] for k, ln in enumerate(lanes)])
+        self.ps = cat([ln.pairs.s for ln in lanes]).astype(float)
+        self.radius = cat([np.full(len(ln.pairs), ln.radius) for ln in lanes])
+        self.c0 = np.array([ln.c0 for ln in lanes])
+        edof = [ln.solver.edof + np.where(ln.solver.edof >= 0, self.do[k], 0) for k, ln in enumerate(lanes)]
+        flat = cat(edof).reshape(-1) if edof else np.zeros(0, np.int64)
+        self.res_index = np.flatnonzero(flat >= 0)
+        self.res_dof = flat[self.res_index]
+        # unknowns -> positions: particle unknowns and the period
+        self.fx_dof = cat([self.do[k] + np.arange(len(ln.solver.dm.free_flat)) for k, ln in enumerate(lanes)])
+        self.fx_flat = cat([ln.solver.dm.free_flat + 2 * self.po[k] for k, ln in enumerate(lanes)])
+        self.ldof = np.array([self.do[k] + ln.solver.dm.ldof if ln.solver.dm.ldof >= 0 else -1
+                              for k, ln in enumerate(lanes)], np.int64)
+        # the dead load F = sigma L on the top row's y (stress control)
+        self.load_dof = cat([ln.solver.load_dofs + self.do[k] if ln.control.name == "stress" else
+                             np.zeros(0, np.int64) for k, ln in enumerate(lanes)])
+        self.load_lane = cat([np.full(len(ln.solver.load_dofs), k) if ln.control.name == "stress" else
+                              np.zeros(0, np.int64) for k, ln in enumerate(lanes)])
+        self.ntop = np.array([len(ln.specimen.top) for ln in lanes], float)
+        self.nq = int(self.do[-1])
+        self.nonempty = np.flatnonzero(np.diff(self.pa) > 0)
+
+    # -- state -------------------------------------------------------------------------
+    def positions(self, q, base_x, base_period):
+        """(x of every particle (N, 2), L of every lane (B,)) from the unknowns q and the
+        lanes' fixed coordinates ``base_x`` (N, 2) and periods (for a lane without L)."""
+        x = base_x.copy()
+        x.reshape(-1)[self.fx_flat] = q[self.fx_dof]
+        period = np.where(self.ldof >= 0, q[np.maximum(self.ldof, 0)], base_period)
+        return x, period
+
+    def geometry(self, x, period):
+        """Bond vectors of every pair: lengths d (P,) and unit vectors n (P, 2)."""
+        r = x[self.pj] - x[self.pi]
+        r[:, 0] += self.ps * period[self.pair_lane]
+        d = np.hypot(r[:, 0], r[:, 1])
+        return d, r / d[:, None]
+
+    def lane_max(self, values):
+        """The largest of ``values`` (P,) over each lane's pairs (−inf for a lane without)."""
+        out = np.full(len(self.lanes), -np.inf)
+        if len(values):
+            out[self.nonempty] = np.maximum.reduceat(values, self.pa[self.nonempty])
+        return out
+
+    def lane_sum(self, values, offsets):
+        out = np.zeros(len(offsets) - 1)
+        ne = np.flatnonzero(np.diff(offsets) > 0)
+        if len(values) and len(ne):
+            out[ne] = np.add.reduceat(values, offsets[ne])
+        return out
+
+    def event_values(self, d, d0, solve, bond, blocked, detach_strain):
+        """Every lane's event value (B,): max over its bonds in the solve of strain − S and
+        over its non-bonded, not blocked pairs of (R − d)/R (:func:`~ncdtruss.batch.rules.event_values`)."""
+        with event("events"):
+            e = np.where(solve, (d - d0) / d0 - detach_strain[self.pair_lane],
+                         np.where(~bond & ~blocked, (self.radius - d) / self.radius, -np.inf))
+            return self.lane_max(e)
+
+    # -- kernels --------------------------------------------------------------------------
+    def residual(self, d, n, d0, solve, period, sigma):
+        """R (nq,) of every lane: the internal forces of the bonds in the solve (``solve``
+        mask over pairs) minus the dead load σ L / n_top on the top rows (stress lanes)."""
+        with event("kernels"):
+            f = np.where(solve, self.c0[self.pair_lane] * (d - d0) / d0, 0.0)
+            fe = element_forces(n, f, self.ps).reshape(-1)
+            R = np.bincount(self.res_dof, weights=fe[self.res_index], minlength=self.nq)
+            if len(self.load_dof):
+                k = self.load_lane
+                R[self.load_dof] -= sigma[k] * period[k] / self.ntop[k]
+        return R
+
+    def jacobian(self, lane, solver, d, n, d0, solve, sigma):
+        """CSR values of ``lane``'s Jacobian (its ``solver.pattern``) at the pair geometry
+        d, n (all lanes' arrays) and load σ: element tangents of the pattern's pairs,
+        zero where the pair is not a bond in the solve, and the load coupling −σ/n_top."""
+        with event("kernels"):
+            pp = self.pa[lane] + solver.pp
+            on = solve[pp]
+            dd, dd0 = d[pp], d0[pp]
+            c0 = self.c0[lane]
+            f = np.where(on, c0 * (dd - dd0) / dd0, 0.0)
+            ke = element_tangents(n[pp], dd, dd0, f, self.ps[pp], c0)
+            ke[~on] = 0.0
+        with event("assembly"):
+            extra = None
+            if len(solver.pattern.extra_slot):
+                extra = np.full(len(solver.pattern.extra_slot), -sigma / solver.ntop)
+            return solver.pattern.values(ke, extra)

@@ -1,0 +1,149 @@
+"""One specimen in the batch: its bond network over a fixed set of pairs, and its solver.
+
+A lane keeps the specimen's bonds as flags on a *pair set*: every pair within R + skin of
+a Verlet list built at some positions, and every bond (a bond is always such a pair: it
+is at most (1 + S) R long). The sparsity pattern covers every pair between particles in
+the solve, so an attachment or a detachment changes values, not the pattern; the PETSc
+matrix (whose values are the lane's own numpy array), its LU factorization's symbolic
+part and the KSP live until the pair set is rebuilt (the particles moved by half the
+skin) or the DOF map changes (a particle became a rattler or stopped being one).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .._petsc import get_petsc
+from ..assembly import Pattern
+from ..bonds import Bonds, pair_keys, pairs_within
+from ..dofs import build_dofmap
+
+SKIN = 0.2          # of R: the Verlet skin of the pair set
+
+
+def decode_keys(keys, n):
+    """(i, j, shift) of int64 pair keys (:func:`ncdtruss.bonds.pair_keys`)."""
+    s = keys % 3 - 1
+    ij = keys // 3
+    return ij // n, ij % n, s
+
+
+class PairSet:
+    """The pairs of one specimen (sorted by key) and their bond state.
+
+    i, j, s : (p,) int64 pairs (i < j, j's image at x_j + s L)
+    bond    : (p,) bool, the pair is bonded
+    d0      : (p,) float, rest length (1 where not bonded)
+    born    : (p,) int64, the state after which the bond was made
+    """
+
+    def __init__(self, x, period, bonds: Bonds, radius, n):
+        self.n = n
+        self.radius = radius
+        self.skin = min(SKIN * radius, 0.5 * (period / 2 - radius))
+        vi, vj, vs, _ = pairs_within(x, period, radius + self.skin)
+        bkeys = bonds.keys(n)
+        self.key = np.union1d(pair_keys(vi, vj, vs, n), bkeys)
+        self.i, self.j, self.s = decode_keys(self.key, n)
+        p = len(self.key)
+        at = np.searchsorted(self.key, bkeys)
+        self.bond = np.zeros(p, bool)
+        self.bond[at] = True
+        self.d0 = np.ones(p)
+        self.d0[at] = bonds.d0
+        self.born = np.zeros(p, np.int64)
+        self.born[at] = bonds.born
+        self.x_ref = np.array(x, float)
+        self.period_ref = float(period)
+
+    def __len__(self):
+        return len(self.key)
+
+    def bonds(self) -> Bonds:
+        """The bond set (in key order)."""
+        b = self.bond
+        return Bonds(self.i[b], self.j[b], self.s[b], self.d0[b].copy(), self.born[b].copy())
+
+    def stale(self, x, period) -> bool:
+        """The particles moved so far that a pair outside the set could have come within R."""
+        dx = x - self.x_ref
+        moved = float(np.sqrt((dx * dx).sum(axis=1).max())) if len(dx) else 0.0
+        return 2.0 * moved + abs(period - self.period_ref) >= self.skin
+
+
+class LaneSolver:
+    """The DOF map, the pattern over the pair set and the PETSc objects of one lane.
+
+    The matrix is created on the lane's own CSR arrays (``data`` is PETSc's value array:
+    writing it and bumping the matrix state is the assembly); the KSP is preonly + LU
+    (AMD ordering, zero pivots shifted, as the scalar path's Newton solve), its
+    factorization reused (a chord step) until :meth:`refresh` asks for a new one.
+    """
+
+    def __init__(self, specimen, pairs: PairSet, x, period, control, c0):
+        self.dm = dm = build_dofmap(specimen, x, period, pairs.bonds(), c0=c0, control=control)
+        g = dm.gdof
+        act = dm.active
+        self.in_pattern = act[pairs.i] & act[pairs.j]   # pairs between particles in the solve
+        self.edof = np.column_stack([g[pairs.i, 0], g[pairs.i, 1], g[pairs.j, 0], g[pairs.j, 1],
+                                     np.where(pairs.s != 0, dm.ldof, -1)])
+        self.edof[~self.in_pattern] = -1
+        top = specimen.top
+        ty = g[top, 1]
+        self.load_dofs = ty[ty >= 0]
+        extra = None
+        if control == "stress" and dm.ldof >= 0:
+            extra = np.column_stack([self.load_dofs, np.full(len(self.load_dofs), dm.ldof)])
+        self.pp = pp = np.flatnonzero(self.in_pattern)
+        self.pattern = Pattern.from_bonds(pairs.i[pp], pairs.j[pp], self.edof[pp], g, dm.ldof, dm.ndof, extra)
+        self.ndof = dm.ndof
+        self.ntop = len(top)
+        self._petsc()
+
+    def _petsc(self):
+        PETSc = get_petsc()
+        p = self.pattern
+        it = PETSc.IntType
+        self.indptr = p.indptr.astype(it)
+        self.indices = p.cols.astype(it)
+        self.data = np.zeros(p.nnz)
+        self.rhs = np.zeros(self.ndof)
+        self.sol = np.zeros(self.ndof)
+        self.mat = PETSc.Mat().createAIJWithArrays((self.ndof, self.ndof), csr=(self.indptr, self.indices, self.data),
+                                                   comm=PETSc.COMM_SELF)
+        self.b = PETSc.Vec().createWithArray(self.rhs, comm=PETSc.COMM_SELF)
+        self.x = PETSc.Vec().createWithArray(self.sol, comm=PETSc.COMM_SELF)
+        ksp = PETSc.KSP().create(comm=PETSc.COMM_SELF)
+        ksp.setOptionsPrefix("ncd_batch_")
+        ksp.setOperators(self.mat)
+        ksp.setType("preonly")
+        pc = ksp.getPC()
+        pc.setType("lu")
+        pc.setFactorOrdering("amd")
+        pc.setFactorShift(PETSc.Mat.FactorShiftType.NONZERO)
+        ksp.setFromOptions()
+        self.ksp, self.pc = ksp, pc
+        self.factored = False
+
+    def set_jacobian(self, data):
+        """New matrix values (CSR ``data`` of the pattern): the next solve refactors."""
+        self.data[:] = data
+        self.mat.stateIncrease()
+        self.pc.setReusePreconditioner(False)
+        self.factored = True
+
+    def solve(self, rhs):
+        """dq = A⁻¹ rhs with the latest factorization (None on a PETSc error)."""
+        PETSc = get_petsc()
+        self.rhs[:] = rhs
+        try:
+            self.ksp.solve(self.b, self.x)
+        except PETSc.Error:
+            return None
+        self.pc.setReusePreconditioner(True)
+        if self.ksp.getConvergedReason() < 0:
+            return None
+        return self.sol
+
+    def destroy(self):
+        for o in (self.ksp, self.b, self.x, self.mat):
+            o.destroy()

@@ -1,0 +1,246 @@
+"""The event scheme of one lane, as a state machine driven by the batch engine.
+
+The logic is :func:`ncdtruss.schemes.advance_event` and :func:`~ncdtruss.schemes.settle`
+(steps of at most ``scheme.max_step`` along the path, the first event's load by a
+safeguarded secant (Illinois) iteration to ``scheme.load_tol``, the event applied and
+relaxed there), cut where the scalar code solves: the lane asks the engine for an
+equilibrium at a load (:meth:`Lane.ask`) and goes on in :meth:`Lane.solved` when the
+engine has it. The engine solves every lane's request in one batched Newton iteration at
+a time; a lane whose Newton fails leaves the batch and goes on in the scalar path, whose
+failure ladder (halving, the descent path) takes it from its last equilibrium.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..outcomes import COMPLETED, SOLVER_FAILURE
+from ..state import RunEnded
+from ..element import geometry
+from ..problem import newton_tolerances
+from .book import LaneBook
+from .lane import LaneSolver, PairSet
+from .rules import event_values
+
+STEP, ROOT, RELAX, INIT = "step", "root", "relax", "init"
+
+
+class Lane(LaneBook):
+    """One specimen of the batch: its :class:`~ncdtruss.driver.Run` (set-up, observers)
+    and state, its pair set and solver, and where it is in the event scheme."""
+
+    def __init__(self, engine, run):
+        self.engine, self.run, self.st = engine, run, run.state
+        self.specimen, self.control, self.c0 = run.specimen, run.control, run.c0
+        self.radius = run.radius
+        self.pairs = PairSet(self.st.x, self.st.period, self.st.bonds, self.radius, self.specimen.n)
+        self.build()
+        self.increments = run.increments()
+        self.mode = INIT
+        self.load_target = None      # the load of the pending request (None: no request)
+        self.done = False
+
+    # -- structure ---------------------------------------------------------------------
+    def build(self):
+        """DOF map, pattern and PETSc objects at the current positions (and the masks)."""
+        if getattr(self, "solver", None) is not None:
+            self.solver.destroy()
+        st = self.st
+        self.solver = LaneSolver(self.specimen, self.pairs, st.x, st.period, self.control.name, self.c0)
+        self.solver_base_x = st.x.copy()
+        self.solver_base_period = st.period
+        self.atol, self.floor = newton_tolerances(self.solver_base_x, self.pairs.d0[self.pairs.bond],
+                                                  self.solver.ndof, self.c0)
+        self.refresh = True
+        self.prev = None
+        self._masks()
+        self.engine.dirty = True
+
+    def _masks(self):
+        self.solve_mask = self.pairs.bond & self.solver.in_pattern
+        self.blocked_mask = np.isin(self.pairs.key, self.st.blocked) if len(self.st.blocked) else \
+            np.zeros(len(self.pairs), bool)
+
+    def evaluate(self, q):
+        """Positions, period and the pair geometry (d, n) of the lane's unknowns q."""
+        dm = self.solver.dm
+        x = self.solver_base_x.copy()
+        x.reshape(-1)[dm.free_flat] = q[: len(dm.free_flat)]
+        period = float(q[dm.ldof]) if dm.ldof >= 0 else self.solver_base_period
+        _, d, n = geometry(x, period, self.pairs.i, self.pairs.j, self.pairs.s)
+        return x, period, d, n
+
+    def unknowns(self):
+        """The unknowns of the current state (the layout of the current DOF map)."""
+        dm = self.solver.dm
+        q = np.empty(dm.ndof)
+        q[: len(dm.free_flat)] = self.st.x.reshape(-1)[dm.free_flat]
+        if dm.ldof >= 0:
+            q[dm.ldof] = self.st.period
+        return q
+
+    # -- requests and answers ---------------------------------------------------------
+    def ask(self, load, q0):
+        """Ask the engine for the equilibrium at ``load`` from the iterate ``q0``."""
+        self.load_target = load
+        self.control.apply(self.st, None, load)
+        if self.control.name == "strain":
+            self.solver_base_x[self.specimen.top, 1] = self.st.x[self.specimen.top, 1]
+        self.engine.ask(self, load, q0)
+
+    def solved(self, q, its, geo=None):
+        """The engine found the equilibrium of the pending request: unknowns q, and (from
+        the engine's arrays) ``geo`` = (x, L, d, n, g) of that state, if it has them."""
+        st = self.st
+        st.newton_its = its
+        st.newton_total += its
+        self.load_target = None
+        self.q = q.copy()
+        if geo is None:
+            st.x, st.period, self.d, self.n = self.evaluate(self.q)
+            self.g = None
+        else:
+            x, st.period, self.d, self.n, self.g = geo
+            st.x = x.copy()
+        if self.pairs.stale(st.x, st.period):        # a pair outside the set may come within R
+            self.pairs = PairSet(st.x, st.period, self.pairs.bonds(), self.radius, self.specimen.n)
+            self.build()
+            self.q = self.unknowns()
+            _, _, self.d, self.n = self.evaluate(self.q)
+            self.g = None
+        if self.g is None:
+            self.g = self.event_value()
+        {INIT: self._after_init, STEP: self._after_step, ROOT: self._after_root, RELAX: self._after_relax}[self.mode]()
+
+    def event_value(self):
+        return event_values(self.pairs, self.solve_mask, self.d, self.radius, self.run.detach_strain,
+                            self.blocked_mask)
+
+    # -- the load loop ------------------------------------------------------------------
+    def start(self):
+        self.st.rung = 0
+        self.mode = INIT
+        self.ask(0.0, self.unknowns())
+
+    def _after_init(self):
+        self.record(0, 0, 0, False)
+        self.next_increment()
+
+    def next_increment(self):
+        for b, k, start, target, ends in self.increments:
+            if (b, k) <= self.st.position:
+                continue
+            self.b, self.k, self.target, self.ends = b, k, target, ends
+            sc = self.run.cfg.scheme
+            self.span = abs(ends[1] - ends[0])
+            self.hmax, self.tol = sc.max_step * self.span, sc.load_tol * self.span
+            self.sgn = 1.0 if target > start else -1.0
+            self.cur, self.step, self.elastic = start, self.hmax, False
+            self.plan()
+            return
+        self.finish(COMPLETED, "")
+
+    def increment_done(self):
+        self.st.position = (self.b, self.k)
+        self.run.notify_increment(*self.engine.progress(self))
+        self.next_increment()
+
+    def plan(self):
+        """The top of the scalar scheme's loop: the next step, or the end of the increment."""
+        remaining = abs(self.target - self.cur)
+        if remaining <= 1e-15 * max(self.span, 1.0):
+            return self.increment_done()
+        nxt = self.target if remaining <= self.step * (1 + 1e-9) else self.cur + self.sgn * self.step
+        if self.g > 0.0:  # an event is due here already
+            return self.settle(self.cur, self.elastic, self._after_pending)
+        self.lo = (self.q.copy(), self.cur, self.g)
+        self.nxt = nxt
+        self.mode = STEP
+        self.ask(nxt, self.predict(nxt))
+
+    def predict(self, load):
+        """The iterate to start from at ``load``: the secant through the last two states of
+        the current elastic path (same bonds, same unknowns), else the current state."""
+        if self.prev is None:
+            return self.q.copy()
+        lam0, q0 = self.prev
+        return self.q + (self.q - q0) * ((load - self.cur) / (self.cur - lam0))
+
+    def _after_pending(self):
+        if self.g > 0.0:
+            raise RunEnded(SOLVER_FAILURE, f"events still pending after relaxing at load {self.cur:.6g}")
+        self.plan()
+
+    def _after_step(self):
+        if self.g <= 0.0:  # no event in this step
+            self.prev = (self.cur, self.lo[0])
+            self.elastic, self.cur = True, self.nxt
+            if self.nxt == self.target:
+                return self.settle(self.nxt, True, self.increment_done)
+            return self.plan()
+        self.hi, self.side, self.rounds = (self.q.copy(), self.nxt, self.g), 0, 0
+        self.root_next()
+
+    # -- the first event's load: Illinois, as schemes.bracket_event ---------------------------
+    def root_next(self):
+        (q_lo, l_lo, g_lo), (q_hi, l_hi, g_hi) = self.lo, self.hi
+        if abs(l_hi - l_lo) <= self.tol or self.rounds >= 200:
+            return self.finish_root()
+        t = g_lo / (g_lo - g_hi) if g_hi != g_lo else 0.5
+        t = min(max(t, 0.02), 0.98)
+        self.lam = l_lo + t * (l_hi - l_lo)
+        self.mode = ROOT
+        self.ask(self.lam, q_lo + t * (q_hi - q_lo))   # on the path between the ends
+
+    def _after_root(self):
+        self.rounds += 1
+        (q_lo, l_lo, g_lo), (q_hi, l_hi, g_hi) = self.lo, self.hi
+        state = (self.q.copy(), self.lam, self.g)
+        if self.g > 0.0:
+            self.hi = state
+            if self.side == 1:
+                self.lo = (q_lo, l_lo, 0.5 * g_lo)
+            self.side = 1
+        else:
+            self.lo = state
+            if self.side == -1:
+                self.hi = (q_hi, l_hi, 0.5 * g_hi)
+            self.side = -1
+        self.root_next()
+
+    def finish_root(self):
+        q_hi, l_hi, _ = self.hi
+        self.q = q_hi.copy()
+        self.control.apply(self.st, None, l_hi)
+        if self.control.name == "strain":
+            self.solver_base_x[self.specimen.top, 1] = self.st.x[self.specimen.top, 1]
+        self.st.x, self.st.period, self.d, self.n = self.evaluate(self.q)
+        self.g = self.event_value()
+        self.settle(l_hi, True, self._after_event)
+
+    def _after_event(self):
+        self.cur, self.elastic = self.hi[1], False
+        if self.cur == self.target:
+            return self.increment_done()
+        self.plan()
+
+    # -- settle: record, update, relax (an avalanche) ---------------------------------------
+    def settle(self, load, elastic, then):
+        self.then, self.load_here, self.rnd = then, load, 0
+        self.record(self.b, self.k, 0, elastic)
+        self.st.new_avalanche = True
+        self._relax_or_go_on(self.update())
+
+    def _relax_or_go_on(self, changed):
+        if not (changed and self.st.last_detached):
+            self.g = self.event_value()
+            return self.then()
+        self.rnd += 1
+        if self.rnd > self.run.cfg.scheme.max_rounds:
+            raise RunEnded(SOLVER_FAILURE, f"avalanche at load {self.load_here:.6g} did not stop within "
+                                           f"scheme.max_rounds = {self.run.cfg.scheme.max_rounds}")
+        self.mode = RELAX
+        self.ask(self.load_here, self.q.copy())
+
+    def _after_relax(self):
+        self.record(self.b, self.k, self.rnd, False)
+        self._relax_or_go_on(self.update())

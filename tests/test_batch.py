@@ -1,0 +1,92 @@
+"""The batch engine (ncdtruss.batch): the same answer as the scalar path, and a batch of
+specimens gives each specimen exactly what it gets alone."""
+import numpy as np
+import pytest
+
+from ncdtruss import Config, run
+from ncdtruss.batch import eligible, run_batch
+
+
+def _cfg(k=0, engine="auto", **kw):
+    c = Config()
+    c.scheme.name = "event"
+    c.solver.engine = engine
+    c.specimen.index = k
+    for key, v in kw.items():
+        sec, name = key.split("__")
+        setattr(getattr(c, sec), name, v)
+    return c.validate()
+
+
+def _events(res):
+    """The event log as sorted rows (the order within one state may differ)."""
+    e = res.events
+    return sorted(zip(e["state"], e["kind"], e["i"], e["j"], e["shift"]))
+
+
+def _close(a, b, rtol):
+    """Records equal to ``rtol`` of each column's scale; integer columns exactly (but the
+    Newton iteration counts, which the two paths count differently)."""
+    assert len(a.records["state"]) == len(b.records["state"])
+    for c in a.records:
+        x, y = np.asarray(a.records[c]), np.asarray(b.records[c])
+        if c == "newton_its":
+            continue
+        if x.dtype.kind == "f":
+            scale = np.abs(x).max() or 1.0
+            assert np.abs(x - y).max() <= rtol * scale, (c, np.abs(x - y).max() / scale)
+        else:
+            assert np.array_equal(x, y), c
+
+
+@pytest.mark.parametrize("kw", [
+    dict(),                                                          # the default specimen and cycle
+    dict(load__control="strain", load__increments=40),
+    dict(scheme__reattach="after_leaving", load__increments=50, specimen__disorder=0.3,
+         load__targets=[0.0, -0.013, 0.0]),
+    dict(specimen__disorder=0.3, material__detach_strain=0.004),
+])
+def test_the_batch_engine_gives_the_scalar_paths_answer(kw):
+    """Same events (the event loads are found to scheme.load_tol = 1e-9 of the branch,
+    Newton to 1e-12 c0), the same events at the same states, records equal to 1e-7 of
+    each column's scale (measured: <= 1.1e-8, an event whose function barely crosses
+    zero is located less sharply by both)."""
+    a = run(_cfg(engine="snes", **kw))
+    b = run_batch([_cfg(**kw)])[0]
+    assert a.outcome == b.outcome and a.summary["detachments"] > 10
+    _close(a, b, 1e-7)
+    assert _events(a) == _events(b)
+    for key in ("detachments", "attachments", "states", "initial_bonds", "final_bonds"):
+        assert a.summary[key] == b.summary[key], key
+    assert b.summary["E22"] == a.summary["E22"]
+
+
+def test_a_batch_gives_each_specimen_what_it_gets_alone():
+    cfgs = [_cfg(k) for k in range(6)]
+    together = run_batch(cfgs)
+    assert {r.outcome for r in together} >= {"completed"}
+    for cfg, r in zip(cfgs, together):
+        alone = run_batch([cfg])[0]
+        for c in r.records:
+            assert np.array_equal(r.records[c], alone.records[c]), c
+        for c in r.events:
+            assert np.array_equal(r.events[c], alone.events[c]), c
+
+
+def test_a_specimen_that_needs_the_ladder_goes_on_in_the_scalar_path():
+    """A runaway: Newton fails in the fixed-load flow, the lane leaves the batch and the
+    scalar path's descent finds the runaway; the records up to there are the batch's."""
+    kw = dict(specimen__disorder=0.8, load__targets=[0.0, -0.05, 0.0], load__increments=30)
+    a = run(_cfg(engine="snes", **kw))
+    b = run_batch([_cfg(**kw)])[0]
+    assert a.outcome == b.outcome == "runaway"
+    assert b.summary["runaway_sigma22"] == pytest.approx(a.summary["runaway_sigma22"], rel=1e-8)
+
+
+def test_which_runs_take_the_batch_engine():
+    assert eligible(_cfg())
+    assert not eligible(_cfg(engine="snes"))
+    assert not eligible(_cfg(scheme__name="relaxed"))
+    assert not eligible(_cfg(solver__linear="gamg"))
+    assert not eligible(_cfg(output__checkpoint_every=10))
+    assert not eligible(_cfg(), restart=True)
