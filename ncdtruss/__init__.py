@@ -10,7 +10,8 @@ from .config import Config, load as load_config
 from .errors import InputError
 from .moduli import normalization
 from .records import Result
-from .driver import Run, make_specimen, run
+from .driver import Run, make_specimen
+from .execute import run
 from .specimen import Specimen, generate, read_positions
 
 __version__ = "0.1.0"

@@ -6,7 +6,8 @@ allowed, with the nearest valid key suggested for a misspelling.
 
 Defaults (MODEL §5): λ = 0.5, C = 1.1, c0 = 1, ax = ay = 1, 10 × 10 cells, stress
 control 0 → σ_c → 0 with σ_c = −0.015 c0/ax and 100 increments per branch, scheme
-``relaxed``, S = 0.005.
+``event`` (the exact one: relaxed at 100 increments per branch is ~24% off its converged
+answer in residual strain on the default specimen; docs/accuracy.md), S = 0.005.
 """
 from __future__ import annotations
 
@@ -77,7 +78,8 @@ class LoadConfig:
 
 @dataclass
 class SchemeConfig:
-    name: str = "relaxed"        # "staggered" (the paper's) or "relaxed"
+    name: str = "event"          # "event" (exact event loads, the default), "relaxed" (re-solve and update
+                                 # until nothing detaches, per increment) or "staggered" (the paper's)
     reattach: str = "immediate"  # "immediate" (literal eq 17) or "after_leaving"
     max_rounds: int = 10000      # bound on update rounds at one load (relaxed, event)
     max_step: float = 0.05       # event: largest load step along the path, as a fraction of the branch

@@ -57,6 +57,20 @@ class DofMap:
         return int((~self.active).sum())
 
 
+def rigid(n, i, j, kxx, kxy, kyy, fix_y):
+    """Which of ``n`` particles its bonds (i, j) hold in its free directions: the 2 × 2
+    material stiffness Σ (c0/d0) n nᵀ of its bonds (components kxx, kxy, kyy per bond) is
+    regular (only its xx part for a particle fixed in y). Returns (ok, trace of it)."""
+    ends = np.concatenate([i, j])
+    m = np.zeros((n, 3))
+    for c, k in enumerate((kxx, kxy, kyy)):
+        m[:, c] = np.bincount(ends, weights=np.concatenate([k, k]), minlength=n)
+    scale = m[:, 0] + m[:, 2]
+    det = m[:, 0] * m[:, 2] - m[:, 1] ** 2
+    ok = (scale > 0) & np.where(~fix_y, det > _RIGIDITY_TOL * scale ** 2, m[:, 0] > _RIGIDITY_TOL * scale)
+    return ok, scale
+
+
 def build_dofmap(specimen, x, period, bonds, c0=1.0, control="stress"):
     """DOF map for bond set ``bonds`` at positions ``x`` (n, 2) and period ``period``."""
     n = specimen.n
@@ -79,15 +93,7 @@ def build_dofmap(specimen, x, period, bonds, c0=1.0, control="stress"):
         if not ab.any():
             active[:] = False
             break
-        ends = np.concatenate([bonds.i[ab], bonds.j[ab]])
-        m = np.zeros((n, 3))
-        for c, k in enumerate((kxx, kxy, kyy)):
-            m[:, c] = np.bincount(ends, weights=np.concatenate([k[ab], k[ab]]), minlength=n)
-        scale = m[:, 0] + m[:, 2]
-        ok = scale > 0
-        both = ~fix_y  # x is free for every particle until the gauge is chosen below
-        det = m[:, 0] * m[:, 2] - m[:, 1] ** 2
-        ok &= np.where(both, det > _RIGIDITY_TOL * scale ** 2, m[:, 0] > _RIGIDITY_TOL * scale)
+        ok, scale = rigid(n, bonds.i[ab], bonds.j[ab], kxx[ab], kxy[ab], kyy[ab], fix_y)
         if control == "stress":
             # a loaded particle is never a rattler: under its share of the load it moves
             # until bonds attach (or the flow runs away), which the solver must follow

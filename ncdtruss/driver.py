@@ -96,7 +96,7 @@ class Run:
     def height(self, x) -> float:
         """H = mean top y − mean bottom y of positions ``x`` (n, 2)."""
         sp = self.specimen
-        return float(x[sp.top, 1].mean() - x[sp.bottom, 1].mean())
+        return float(x[sp.top, 1].sum() / len(sp.top) - x[sp.bottom, 1].sum() / len(sp.bottom))
 
     def _solver_keywords(self) -> dict:
         return dict(linear=self.cfg.solver.linear, direct_max_dofs=self.cfg.solver.direct_max_dofs, comm=self.comm)
@@ -187,15 +187,3 @@ class Run:
     def result(self, wall: float = 0.0):
         """The :class:`~ncdtruss.records.Result` of the run so far."""
         return build_result(self, self.state, wall)
-
-
-def run(cfg: Config | None = None, specimen: Specimen | None = None, observers=()):
-    """Run one specimen through ``cfg``'s load history; returns a :class:`~ncdtruss.records.Result`.
-
-    >>> from ncdtruss import Config, run
-    >>> res = run(Config())                    # the paper's defaults
-    >>> res.summary["outcome"], res["sigma22"][-1]
-    """
-    cfg = (cfg or Config()).validate()
-    return Run(cfg, specimen, observers).run()
-

@@ -58,7 +58,7 @@ def test_relaxed_converges_to_event_at_first_order():
     for a, seed in enumerate(seeds):
         ref = run(_event(seed, scheme__load_tol=1e-11)).summary
         for b, n in enumerate(incs):
-            r = run(small_config(specimen__seed=seed, load__increments=int(n)).validate()).summary
+            r = run(small_config(specimen__seed=seed, scheme__name="relaxed", load__increments=int(n)).validate()).summary
             err[a, b] = _rel(r["residual_eps22"], ref["residual_eps22"])
     mean = err.mean(axis=0)
     order = -np.polyfit(np.log(incs), np.log(mean), 1)[0]

@@ -63,7 +63,7 @@ def test_restart_equals_uninterrupted_bit_for_bit(tmp_path, kw):
 
 def test_killed_run_leaves_valid_records_and_restarts_exactly(tmp_path):
     args = ["--set", "specimen.disorder=0.5", "--set", "load.increments=60", "--set", "specimen.nx=8",
-            "--set", "specimen.ny=8"]
+            "--set", "specimen.ny=8", "--set", "scheme.name=relaxed"]
     ref, cut = tmp_path / "ref", tmp_path / "cut"
     cmd = [sys.executable, "-m", "ncdtruss", "run", "-q"]
     assert subprocess.run(cmd + args + ["-o", str(ref)]).returncode == 0

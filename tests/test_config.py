@@ -9,7 +9,7 @@ def test_defaults_are_the_papers():
     assert (c.specimen.nx, c.specimen.ny, c.specimen.disorder, c.specimen.connectivity) == (10, 10, 0.5, 1.1)
     assert c.material.detach_strain == 0.005 and c.material.c0 == 1.0
     assert c.load.control == "stress" and c.load.resolved_targets() == [0.0, -0.015, 0.0]
-    assert c.load.increments == 100 and c.scheme.name == "relaxed"
+    assert c.load.increments == 100 and c.scheme.name == "event"
 
 
 def test_file_and_overrides(tmp_path):

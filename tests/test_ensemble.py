@@ -126,14 +126,14 @@ import os, signal, sys
 import ncdtruss.studies.ensemble as ens
 
 K, done = int(sys.argv[1]), []
-run_specimen = ens.run_specimen
-def run_and_count(*a, **kw):
-    s = run_specimen(*a, **kw)
+write = ens._write_specimen
+def write_and_count(*a, **kw):
+    s = write(*a, **kw)
     done.append(s)
     if len(done) == K:
         os.kill(os.getpid(), signal.SIGKILL)
     return s
-ens.run_specimen = run_and_count
+ens._write_specimen = write_and_count
 from ncdtruss.cli import main
 sys.exit(main(sys.argv[2:]))
 """
@@ -154,20 +154,25 @@ def test_killed_ensemble_resumes_to_the_same_aggregates(tmp_path):
     assert _tables(str(cut)) == _tables(str(tmp_path / "ref"))
 
 
-def test_a_failing_specimen_is_recorded_and_the_ensemble_goes_on(tmp_path, monkeypatch):
+@pytest.mark.parametrize("scheme", ["relaxed", "event"])
+def test_a_failing_specimen_is_recorded_and_the_ensemble_goes_on(tmp_path, monkeypatch, scheme):
+    """The scalar path (relaxed) and the batch engine (event): a specimen whose run raises
+    is recorded as failed with its reason; the batch it was in is run again one by one."""
+    import ncdtruss.batch.scheme as lane_mod
     import ncdtruss.driver as run_mod
 
-    orig = run_mod.Run.run
-    calls = {"n": 0}
+    def raise_for_specimen_1(orig):
+        def flaky(self, *a, **kw):
+            cfg = self.run.cfg if isinstance(self, lane_mod.Lane) else self.cfg
+            if cfg.specimen.index == 1:
+                raise MemoryError("simulated")
+            return orig(self, *a, **kw)
+        return flaky
 
-    def flaky(self):
-        calls["n"] += 1
-        if calls["n"] == 2:
-            raise MemoryError("simulated")
-        return orig(self)
-
-    monkeypatch.setattr(run_mod.Run, "run", flaky)
-    t = run_ensemble(small_config(load__increments=10), [0.5], 3, str(tmp_path), progress=False, log=None)
+    monkeypatch.setattr(run_mod.Run, "run", raise_for_specimen_1(run_mod.Run.run))
+    monkeypatch.setattr(lane_mod.Lane, "start", raise_for_specimen_1(lane_mod.Lane.start))
+    t = run_ensemble(small_config(load__increments=10, scheme__name=scheme), [0.5], 3, str(tmp_path),
+                     progress=False, log=None)
     assert t["summary"]["n_failed"] == [1] and t["summary"]["n_completed"] == [2]
     s, rec = read_specimen(str(tmp_path), 0.5, 1)
     assert s["outcome"] == "failed" and "MemoryError: simulated" in s["reason"] and rec is None

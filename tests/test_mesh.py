@@ -287,7 +287,7 @@ def test_cli_export_msh_and_vtu(run_dir, tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv,needle", [
-    (["--state", "99"], r"state 99 is not in the series \(it has states 0-{last}\)"),
+    (["--state", "99999"], r"state 99999 is not in the series \(it has states 0-{last}\)"),
     (["--state", "middle"], r"state 'middle': expected 'last', 'first' or a state index"),
     (["-o", "{tmp}/x.foo"], r"x\.foo: unknown mesh file extension '\.foo'; meshio writes .*\.msh.*\.vtu"),
     (["--format", "nosuch", "-o", "{tmp}/x.vtu"], r"x\.vtu: file_format 'nosuch' is not a format meshio writes: Unknown format 'nosuch'\. Pick one of .*'gmsh22'.*'vtu'"),

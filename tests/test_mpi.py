@@ -29,10 +29,10 @@ def _run(out, sets, ranks=None):
 
 
 CASES = {
-    "relaxed-stress": [],  # the default specimen and cycle: MUMPS on 2 ranks, PETSc LU serial
+    "relaxed-stress": ["scheme.name=relaxed"],  # the default specimen and cycle: MUMPS on 2 ranks, LU serial
     "staggered-strain": ["load.control=strain", "scheme.name=staggered", "specimen.nx=12",
                          "specimen.ny=16", "load.increments=40"],
-    "gamg": ["solver.linear=gamg", "specimen.nx=12", "specimen.ny=12", "load.increments=30"],
+    "gamg": ["solver.linear=gamg", "specimen.nx=12", "specimen.ny=12", "load.increments=30", "scheme.name=relaxed"],
 }
 
 

@@ -64,7 +64,7 @@ def test_title_names_the_run_and_axes_carry_quantities_and_units(run):
     figs = figures(str(out))
     for name, fig in figs.items():
         head = fig.get_suptitle()
-        for words in ("6 \u00d7 6 particles", "\u03bb = 0.5", "seed 0", "relaxed scheme", f"{control} control"):
+        for words in ("6 \u00d7 6 particles", "\u03bb = 0.5", "seed 0", "event scheme", f"{control} control"):
             assert words in head, (name, head)
     ss = figs["stress_strain.png"]
     axial, lateral = ss.axes[:2]
@@ -114,7 +114,7 @@ def test_a_run_dir_with_only_records_still_plots(run, tmp_path):
     shutil.copy(out / "summary.json", tmp_path / "summary.json")
     info = run_info(str(tmp_path))
     assert set(info) == {"scheme", "control"}
-    assert "relaxed scheme" in title(info)
+    assert "event scheme" in title(info)
 
 
 def test_an_interrupted_run_plots_without_a_reversal(run, tmp_path):

@@ -8,7 +8,8 @@ from conftest import small_config
 
 
 def elastic_config(n, lam=0.0, peak=-0.06):
-    cfg = small_config(specimen__disorder=lam, material__detach_strain=10.0)
+    # the relaxed scheme: W by the trapezoid (the event scheme's is exact between events)
+    cfg = small_config(specimen__disorder=lam, material__detach_strain=10.0, scheme__name="relaxed")
     cfg.load.targets = [0.0, peak, 0.0]
     cfg.load.increments = n
     return cfg
@@ -98,6 +99,7 @@ def test_default_run_matches_the_papers_description():
 
 def relaxed_answer(n):
     cfg = Config()
+    cfg.scheme.name = "relaxed"
     cfg.load.increments = n
     s = run(cfg).summary
     assert s["outcome"] == "completed"

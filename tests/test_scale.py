@@ -77,7 +77,7 @@ def test_verlet_list_skips_the_search_for_small_moves():
 
 
 def test_gamg_run_equals_the_lu_run():
-    base = ["specimen.nx=12", "specimen.ny=12", "load.increments=20"]
+    base = ["specimen.nx=12", "specimen.ny=12", "load.increments=20", "scheme.name=relaxed"]
     a = run(load(None, base + ["solver.linear=lu"]))
     b = run(load(None, base + ["solver.linear=gamg"]))
     assert a.summary["detachments"] == b.summary["detachments"] > 0
@@ -157,7 +157,8 @@ def _log_counts(tmp_path, sets):
 def test_factorization_and_amg_hierarchy_are_reused_while_the_topology_lives(tmp_path, linear):
     # the lambda = 0 lattice with S = 1: no pair comes within R, no bond detaches, so the
     # whole history is one topology
-    sets = ["specimen.disorder=0", "material.detach_strain=1", "load.increments=6", f"solver.linear={linear}"]
+    sets = ["specimen.disorder=0", "material.detach_strain=1", "load.increments=6", f"solver.linear={linear}",
+            "scheme.name=relaxed"]
     counts, s = _log_counts(tmp_path, sets)
     assert s["attachments"] == 0 and s["detachments"] == 0
     its = s["newton_iterations"]

@@ -103,7 +103,7 @@ def test_non_finite_state_stops_the_specimen_with_a_reason(monkeypatch):
         return r
 
     monkeypatch.setattr(TrussProblem, "residual_rows", poisoned)
-    res = run(small_config(load__increments=20))
+    res = run(small_config(load__increments=20, solver__engine="snes"))
     assert res.outcome == "solver_failure"
     assert "non-finite" in res.summary["reason"]
     for name, col in res.records.items():
@@ -115,7 +115,7 @@ def test_nan_specimen_never_reaches_ensemble_means(tmp_path, monkeypatch):
     from ncdtruss.studies.aggregate import aggregate
     from ncdtruss.studies.ensemble import run_specimen, _base_dict
 
-    base = small_config(load__increments=10).validate()
+    base = small_config(load__increments=10, solver__engine="snes").validate()
     bd = _base_dict(base)
     for k in range(2):
         run_specimen(bd, 0.5, k, str(tmp_path))

@@ -52,6 +52,29 @@ class BatchArrays:
         self.ntop = np.array([len(ln.specimen.top) for ln in lanes], float)
         self.nq = int(self.do[-1])
         self.nonempty = np.flatnonzero(np.diff(self.pa) > 0)
+        self.detach_strain = np.array([ln.run.detach_strain for ln in lanes])
+        self._share(lanes)
+
+    def _share(self, lanes):
+        """The lanes' state arrays become views into concatenated ones (their pair flags and
+        rest lengths, masks, iterates, fixed coordinates), so that a lane's updates are the
+        batch's without copying per iteration."""
+        for name, get, put in (
+                ("q", lambda ln: ln.qi, lambda ln, v: setattr(ln, "qi", v)),
+                ("base_x", lambda ln: ln.solver_base_x, lambda ln, v: setattr(ln, "solver_base_x", v)),
+                ("d0", lambda ln: ln.pairs.d0, lambda ln, v: setattr(ln.pairs, "d0", v)),
+                ("bond", lambda ln: ln.pairs.bond, lambda ln, v: setattr(ln.pairs, "bond", v)),
+                ("solve", lambda ln: ln.solve_mask, lambda ln, v: setattr(ln, "solve_mask", v)),
+                ("blocked", lambda ln: ln.blocked_mask, lambda ln, v: setattr(ln, "blocked_mask", v))):
+            parts = [get(ln) for ln in lanes]
+            whole = np.concatenate(parts) if parts else np.zeros(0)
+            setattr(self, name, whole)
+            at = 0
+            for ln, p in zip(lanes, parts):
+                put(ln, whole[at:at + len(p)])
+                at += len(p)
+        self.base_period = np.array([ln.solver_base_period for ln in lanes])
+        self.sigma = np.array([ln.sigma for ln in lanes])
 
     # -- state -------------------------------------------------------------------------
     def positions(self, q, base_x, base_period):

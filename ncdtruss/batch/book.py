@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..dofs import build_dofmap
+from ..dofs import build_dofmap, rigid
 from ..records import append_row, make_row
 from ..state import RunEnded
 from .rules import lane_energy, lane_update, top_reaction
@@ -29,8 +29,13 @@ class LaneBook:
         append_row(self.run, st, row)
 
     def update(self) -> bool:
-        """The attach–detach rules at the current state; True if the bond set changed."""
+        """The attach–detach rules at the current state; True if the bond set changed.
+        With no event due (g < 0), no rattler bond (whose rest length follows) and no
+        blocked pair (which may leave the block list), the rules change nothing: skipped."""
         st, pairs = self.st, self.pairs
+        if self.g < 0.0 and not len(st.blocked) and not (pairs.bond & ~self.solver.in_pattern).any():
+            st.last_detached = False
+            return False
         state = len(st.records) - 1
         det, lengths, e_det, att, st.blocked = lane_update(
             pairs, self.solve_mask, self.d, self.radius, self.run.detach_strain, self.c0, max(state, 0),
@@ -72,23 +77,30 @@ class LaneBook:
     def _dofs_may_change(self, det, att) -> bool:
         """Whether the DOF map (which particles are in the solve) may differ after these
         events: built again only then. An attachment to a particle out of the solve may
-        bring it back; a detachment can only loosen its two particles, so their own
-        rigidity (as build_dofmap tests it) decides, and a particle left with three
-        bonds or fewer (a cluster may come loose) has the whole map checked."""
+        bring it back; a detachment can only loosen its two particles: if both are still
+        held (build_dofmap's rigidity test) and keep three bonds or more, the map is the
+        same; else the whole map is checked (a rattler's loss can loosen its neighbours, a
+        cluster may come loose)."""
         act = self.solver.dm.active
         p = self.pairs
         if len(att) and not (act[p.i[att]] & act[p.j[att]]).all():
             return True
         if not len(det):
             return False
+        solve = self.solve_after_update()
+        i, j, nv = p.i[solve], p.j[solve], self.n[solve]
+        w = self.c0 / p.d0[solve]
+        ok, _ = rigid(self.specimen.n, i, j, w * nv[:, 0] ** 2, w * nv[:, 0] * nv[:, 1], w * nv[:, 1] ** 2,
+                      self.fix_y)
+        deg = np.bincount(np.concatenate([i, j]), minlength=self.specimen.n)
         ends = np.unique(np.concatenate([p.i[det], p.j[det]]))
-        solve = p.bond & self.solver.in_pattern
-        deg = np.bincount(np.concatenate([p.i[solve], p.j[solve]]), minlength=self.specimen.n)
-        if (deg[ends] <= 3).any():
-            dm = build_dofmap(self.specimen, self.st.x, self.st.period, p.bonds(), c0=self.c0,
-                              control=self.control.name)
-            return not (np.array_equal(dm.active, act) and np.array_equal(dm.free_flat, self.solver.dm.free_flat))
-        return False
+        if ok[ends].all() and (deg[ends] > 3).all():
+            return False
+        dm = build_dofmap(self.specimen, self.st.x, self.st.period, p.bonds(), c0=self.c0, control=self.control.name)
+        return not (np.array_equal(dm.active, act) and np.array_equal(dm.free_flat, self.solver.dm.free_flat))
+
+    def solve_after_update(self):
+        return self.pairs.bond & self.solver.in_pattern
 
     # -- the end -------------------------------------------------------------------------
     def finish(self, outcome, reason):

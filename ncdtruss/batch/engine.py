@@ -23,9 +23,10 @@ import numpy as np
 from .._petsc import event
 from ..moduli import initial_moduli
 from ..newton import SNES_MAX_IT, SNES_RTOL, SNES_STOL
+from ..outcomes import INTERRUPTED
 from ..state import RunEnded
 from .arrays import BatchArrays
-from .scheme import INIT, RELAX, Lane
+from .scheme import Lane
 
 CHORD_RATE = 0.1     # a chord step that does not cut |R| tenfold: refactor at the next one
 
@@ -47,11 +48,15 @@ class Engine:
 
     # -- requests ------------------------------------------------------------------------
     def ask(self, lane, load, q0):
-        lane.qi = np.array(q0, float)
-        lane.its = 0
-        lane.r0 = lane.rprev = None
-        lane.small_step = False
+        if lane.qi is None or len(lane.qi) != len(q0):
+            lane.qi = np.array(q0, float)      # a new layout: the next epoch shares it
+            self.dirty = True
+        else:
+            lane.qi[:] = q0                    # in the batch's arrays
+        lane.its, lane.r0, lane.rprev, lane.small_step = 0, np.inf, np.inf, False
         lane.sigma = lane.control.sigma(load)
+        if self.arrays is not None and getattr(lane, "epoch", None) is self.arrays:
+            self.arrays.sigma[lane.slot] = lane.sigma
 
     def progress(self, lane):
         """(increments done, increments in all) of ``lane``, for its observers."""
@@ -60,17 +65,25 @@ class Engine:
 
     # -- the loop ----------------------------------------------------------------------------
     def run(self):
+        """Every lane to its end; the results in the order of the runs. Ctrl-C ends every
+        lane with the outcome ``interrupted`` (the states recorded so far kept)."""
         t0 = time.perf_counter()
-        for lane in self.lanes:
-            lane.run.notify("start")
-            self._guard(lane, lane.start)
-        while True:
-            live = [ln for ln in self.lanes if not ln.done and ln.load_target is not None]
-            if not live:
-                break
-            if self.dirty or self.arrays is None or self.arrays.lanes != live:
-                self._epoch(live)
-            self._iterate(live)
+        try:
+            for lane in self.lanes:
+                lane.run.notify("start")
+                self._guard(lane, lane.start)
+            while True:
+                live = [ln for ln in self.lanes if not ln.done]
+                if not live:
+                    break
+                if self.dirty or self.arrays is None or len(self.arrays.lanes) != len(live):
+                    self._epoch(live)
+                self._iterate(live)
+        except KeyboardInterrupt:
+            for lane in self.lanes:
+                if not lane.done:
+                    lane.finish(INTERRUPTED, f"interrupted at load {lane.st.load:.6g}; records up to the last "
+                                             "state kept")
         wall = time.perf_counter() - t0
         out = []
         for lane in self.lanes:
@@ -82,55 +95,65 @@ class Engine:
         return out
 
     def _epoch(self, live):
-        for k, ln in enumerate(live):
-            ln.slot = k
-        self.arrays = BatchArrays(live)
         self.dirty = False
+        self.arrays = BatchArrays(live)
+        for k, ln in enumerate(live):
+            ln.slot, ln.epoch = k, self.arrays
 
     def _iterate(self, live):
+        """One Newton iteration of every lane: the residuals and event values of all in one
+        go, then the converged lanes go on with their schemes and the others take a step."""
         A = self.arrays
-        q = np.concatenate([ln.qi for ln in live])
-        sigma = np.array([ln.sigma for ln in live])
-        x, period = A.positions(q, np.concatenate([ln.solver_base_x for ln in live]),
-                                np.array([ln.solver_base_period for ln in live]))
-        d, n = A.geometry(x, period)
-        d0 = np.concatenate([ln.pairs.d0 for ln in live])
-        solve = np.concatenate([ln.solve_mask for ln in live])
-        R = A.residual(d, n, d0, solve, period, sigma)
-        norm = np.sqrt(A.lane_sum(R * R, A.do))
-        bond = np.concatenate([ln.pairs.bond for ln in live])
-        blocked = np.concatenate([ln.blocked_mask for ln in live])
-        g = A.event_values(d, d0, solve, bond, blocked, np.array([ln.run.detach_strain for ln in live]))
-        cache = (x, period, d, n, d0, solve, g)
-        for k, lane in enumerate(live):
-            if lane.done or lane.load_target is None:
-                continue
-            self._guard(lane, lambda: self._newton_step(lane, k, norm[k], R[A.do[k]:A.do[k + 1]], cache))
+        x, period = A.positions(A.q, A.base_x, A.base_period)
+        with event("kernels"):
+            d, n = A.geometry(x, period)
+        R = A.residual(d, n, A.d0, A.solve, period, A.sigma)
+        r = np.sqrt(A.lane_sum(R * R, A.do))
+        g = A.event_values(d, A.d0, A.solve, A.bond, A.blocked, A.detach_strain)
+        its = np.array([ln.its for ln in live])
+        r0 = np.array([ln.r0 if ln.its else r[k] for k, ln in enumerate(live)])
+        small = np.array([ln.small_step for ln in live])
+        atol = np.array([ln.atol for ln in live])
+        conv = (r <= atol) | ((its > 0) & ((r <= SNES_RTOL * r0) | small))
+        bad = ~conv & (~np.isfinite(r) | (its >= SNES_MAX_IT) | ((its > 0) & (r > 1e3 * r0)))
+        cache = (x, period, d, n, g, R, r)
+        for k in np.flatnonzero(conv | bad):
+            lane = live[k]
+            if not lane.done and lane.epoch is A:
+                self._guard(lane, lambda: self._answer(lane, k, bool(conv[k]), cache))
+        rate = np.array([ln.rprev for ln in live])
+        for k in np.flatnonzero(~conv & ~bad):
+            lane = live[k]
+            if lane.done or lane.epoch is not A or lane.its != its[k]:
+                continue  # (answered above: a new request from the same state)
+            lane.r0 = r0[k]
+            self._guard(lane, lambda: self._step(lane, k, r[k], r[k] > CHORD_RATE * rate[k], cache))
 
-    def _newton_step(self, lane, k, r, R, cache):
-        """One Newton (or chord) step of ``lane``, or its answer if it has converged."""
-        x, period, d, n, d0, solve, g = cache
-        if lane.r0 is None:
-            lane.r0 = r
-        if r <= lane.atol or (lane.its > 0 and (r <= SNES_RTOL * lane.r0 or lane.small_step)):
-            A = self.arrays
-            pa, pz = A.pa[k], A.pa[k + 1]
-            geo = (x[A.po[k]:A.po[k + 1]], float(period[k]), d[pa:pz], n[pa:pz], float(g[k]))
-            return lane.solved(lane.qi, lane.its, geo)
-        if not np.isfinite(r) or lane.its >= SNES_MAX_IT or (lane.rprev is not None and r > 1e3 * lane.r0):
-            if np.isfinite(r) and r <= lane.floor:
-                return lane.solved(lane.qi, lane.its)   # at the rounding floor: accepted (geometry recomputed)
+    def _answer(self, lane, k, converged, cache):
+        x, period, d, n, g, R, r = cache
+        A = self.arrays
+        if not converged:
+            if np.isfinite(r[k]) and r[k] <= lane.floor:
+                return lane.solved(lane.qi, lane.its)   # at the rounding floor: accepted
             return self.handover(lane)
-        if lane.refresh or (lane.rprev is not None and r > CHORD_RATE * lane.rprev):
+        pa, pz = A.pa[k], A.pa[k + 1]
+        lane.solved(lane.qi, lane.its, (x[A.po[k]:A.po[k + 1]], float(period[k]), d[pa:pz], n[pa:pz], float(g[k])))
+
+    def _step(self, lane, k, r, slow, cache):
+        """One Newton (or chord) step of ``lane``: a new factorization when its bond set
+        changed or the chord's rate is slower than CHORD_RATE."""
+        x, period, d, n, g, R, _ = cache
+        A = self.arrays
+        if lane.refresh or slow:
             with event("assembly"):
-                lane.solver.set_jacobian(self.arrays.jacobian(k, lane.solver, d, n, d0, solve, lane.sigma))
+                lane.solver.set_jacobian(A.jacobian(k, lane.solver, d, n, A.d0, A.solve, lane.sigma))
             lane.refresh = False
         with event("batch_solve"):
-            dq = lane.solver.solve(R)
+            dq = lane.solver.solve(R[A.do[k]:A.do[k + 1]])
         if dq is None:
             return self.handover(lane)
         lane.qi -= dq
-        lane.small_step = float(np.linalg.norm(dq)) <= SNES_STOL * float(np.linalg.norm(lane.qi))
+        lane.small_step = float(dq @ dq) <= SNES_STOL ** 2 * float(lane.qi @ lane.qi)
         lane.its += 1
         lane.rprev = r
 
@@ -151,3 +174,5 @@ class Engine:
         lane.done = True
         self.dirty = True
         lane.result = continue_in_scalar_path(lane)
+        if lane.result.outcome == INTERRUPTED:   # Ctrl-C in the scalar path: stop the batch
+            raise KeyboardInterrupt

@@ -23,7 +23,7 @@ def continue_in_scalar_path(lane):
         return scalar.run(started=True)
     b, k, target, ends = lane.b, lane.k, lane.target, lane.ends
     if lane.mode == RELAX:
-        load, rnd, elastic = lane.load_here, lane.rnd, False
+        load, elastic = lane.load_here, False
         st.x, st.period, _, _ = lane.evaluate(lane.q)
     else:
         q_lo, load, _ = lane.lo

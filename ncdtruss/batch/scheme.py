@@ -32,6 +32,10 @@ class Lane(LaneBook):
         self.engine, self.run, self.st = engine, run, run.state
         self.specimen, self.control, self.c0 = run.specimen, run.control, run.c0
         self.radius = run.radius
+        self.fix_y = np.zeros(self.specimen.n, bool)
+        self.fix_y[self.specimen.bottom] = True
+        if self.control.name == "strain":
+            self.fix_y[self.specimen.top] = True
         self.pairs = PairSet(self.st.x, self.st.period, self.st.bonds, self.radius, self.specimen.n)
         self.build()
         self.increments = run.increments()
@@ -46,6 +50,7 @@ class Lane(LaneBook):
             self.solver.destroy()
         st = self.st
         self.solver = LaneSolver(self.specimen, self.pairs, st.x, st.period, self.control.name, self.c0)
+        self.solve_mask = self.blocked_mask = self.qi = None   # new arrays (the batch shares them again)
         self.solver_base_x = st.x.copy()
         self.solver_base_period = st.period
         self.atol, self.floor = newton_tolerances(self.solver_base_x, self.pairs.d0[self.pairs.bond],
@@ -56,9 +61,15 @@ class Lane(LaneBook):
         self.engine.dirty = True
 
     def _masks(self):
-        self.solve_mask = self.pairs.bond & self.solver.in_pattern
-        self.blocked_mask = np.isin(self.pairs.key, self.st.blocked) if len(self.st.blocked) else \
-            np.zeros(len(self.pairs), bool)
+        """The pairs in the solve and the blocked ones (written in place when the batch
+        shares the arrays)."""
+        solve = self.pairs.bond & self.solver.in_pattern
+        blocked = np.isin(self.pairs.key, self.st.blocked) if len(self.st.blocked) else np.zeros(len(self.pairs), bool)
+        if self.solve_mask is None:
+            self.solve_mask, self.blocked_mask = solve, blocked
+        else:
+            self.solve_mask[:] = solve
+            self.blocked_mask[:] = blocked
 
     def evaluate(self, q):
         """Positions, period and the pair geometry (d, n) of the lane's unknowns q."""
@@ -119,6 +130,9 @@ class Lane(LaneBook):
     def start(self):
         self.st.rung = 0
         self.mode = INIT
+        dm = self.solver.dm
+        if dm.ndof == 0 or (self.control.needs_load_path and not dm.active[self.specimen.top].all()):
+            return self.engine.handover(self)   # no load path: the scalar path says what it is
         self.ask(0.0, self.unknowns())
 
     def _after_init(self):
@@ -158,12 +172,19 @@ class Lane(LaneBook):
         self.ask(nxt, self.predict(nxt))
 
     def predict(self, load):
-        """The iterate to start from at ``load``: the secant through the last two states of
-        the current elastic path (same bonds, same unknowns), else the current state."""
+        """The iterate to start from at ``load``: the parabola through the last three states
+        of the current elastic path (same bonds, same unknowns), or the secant through two,
+        else the current state."""
         if self.prev is None:
             return self.q.copy()
-        lam0, q0 = self.prev
-        return self.q + (self.q - q0) * ((load - self.cur) / (self.cur - lam0))
+        (lam1, q1), lam0 = self.prev[-1], self.cur
+        lam2, q2 = self.prev[0]
+        if len(self.prev) == 1 or lam2 in (lam0, lam1):  # (at a load reversal the path comes back)
+            return self.q + (self.q - q1) * ((load - lam0) / (lam0 - lam1))
+        w0 = (load - lam1) * (load - lam2) / ((lam0 - lam1) * (lam0 - lam2))
+        w1 = (load - lam0) * (load - lam2) / ((lam1 - lam0) * (lam1 - lam2))
+        w2 = (load - lam0) * (load - lam1) / ((lam2 - lam0) * (lam2 - lam1))
+        return w0 * self.q + w1 * q1 + w2 * q2
 
     def _after_pending(self):
         if self.g > 0.0:
@@ -172,7 +193,7 @@ class Lane(LaneBook):
 
     def _after_step(self):
         if self.g <= 0.0:  # no event in this step
-            self.prev = (self.cur, self.lo[0])
+            self.prev = ((self.prev or [])[-1:]) + [(self.cur, self.lo[0])]
             self.elastic, self.cur = True, self.nxt
             if self.nxt == self.target:
                 return self.settle(self.nxt, True, self.increment_done)
@@ -232,7 +253,8 @@ class Lane(LaneBook):
 
     def _relax_or_go_on(self, changed):
         if not (changed and self.st.last_detached):
-            self.g = self.event_value()
+            if changed:
+                self.g = self.event_value()
             return self.then()
         self.rnd += 1
         if self.rnd > self.run.cfg.scheme.max_rounds:

@@ -140,6 +140,7 @@ def main(args, petsc_args):
     from ..io.files import write_records
     from ..outcomes import INTERRUPTED
     from ..driver import Run
+    from ..execute import execute
 
     # under mpiexec the specimen is distributed over the processes (ncdtruss.distributed);
     # rank 0 alone writes files and prints
@@ -154,7 +155,7 @@ def main(args, petsc_args):
         _say_series_size(cfg, run)
     t0 = time.perf_counter()
     try:
-        result = run.run()
+        result = execute(run, restart=bool(args.restart))
     except Exception:
         if root:  # a bug: keep what was computed, then show the traceback
             write_records(run.result(time.perf_counter() - t0), outdir)

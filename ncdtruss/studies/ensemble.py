@@ -57,31 +57,71 @@ def _base_dict(base: Config) -> dict:
 def run_specimen(base_dict: dict, lam: float, k: int, root: str, keep_records: bool = True) -> dict:
     """Run one specimen and write its records and summary; returns the summary.
     Never raises for a failed run: the failure is the recorded outcome."""
-    from ..io.files import atomic_write, records_csv, _jsonable
-    from ..driver import run
+    from ..execute import run
 
-    out = specimen_dir(root, lam, k)
     t0 = time.perf_counter()
     try:
-        cfg = specimen_config(from_dict(base_dict), lam, k)
-        res = run(cfg)
+        res = run(specimen_config(from_dict(base_dict), lam, k))
         if res.outcome == INTERRUPTED:  # Ctrl-C inside the run: stop the ensemble, keep nothing of it
             raise KeyboardInterrupt
-        summary = dict(res.summary)
-        os.makedirs(out, exist_ok=True)
-        if keep_records:
-            atomic_write(os.path.join(out, "records.csv"), records_csv(res.records))
     except KeyboardInterrupt:
         raise
     except Exception as e:  # noqa: BLE001 - recorded, the ensemble goes on
-        summary = {"outcome": FAILED, "reason": f"{type(e).__name__}: {e}",
-                   "traceback": traceback.format_exc(limit=5)}
+        res = {"outcome": FAILED, "reason": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc(limit=5)}
+    return _write_specimen(root, lam, k, base_dict, res, time.perf_counter() - t0, keep_records)
+
+
+# specimens advanced together by the batch engine (ncdtruss.batch): large enough to share
+# the Python cost of a Newton iteration, small enough that their factorizations stay in cache
+BATCH = 8
+
+
+def run_specimens(base_dict: dict, tasks, root: str, keep_records: bool = True) -> list:
+    """Run the specimens ``tasks`` = [(λ, k), ...] together through the batch engine when
+    they can take it (the event scheme, ...: :func:`ncdtruss.batch.eligible`), else one by
+    one; write each and return their summaries. A batch that raises is run again one by
+    one, so that the failure is the one specimen's recorded outcome."""
+    from ..batch import eligible, run_batch
+
+    cfgs = [specimen_config(from_dict(base_dict), lam, k) for lam, k in tasks]
+    if len(tasks) < 2 or not all(eligible(c) for c in cfgs):
+        return [run_specimen(base_dict, lam, k, root, keep_records) for lam, k in tasks]
+    t0 = time.perf_counter()
+    try:
+        results = run_batch(cfgs)
+    except KeyboardInterrupt:
+        raise
+    except Exception:  # noqa: BLE001 - isolate the specimen that fails
+        return [run_specimen(base_dict, lam, k, root, keep_records) for lam, k in tasks]
+    if any(r.outcome == INTERRUPTED for r in results):
+        raise KeyboardInterrupt
+    wall = (time.perf_counter() - t0) / len(tasks)
+    return [_write_specimen(root, lam, k, base_dict, r, wall, keep_records) for (lam, k), r in zip(tasks, results)]
+
+
+def _write_specimen(root, lam, k, base_dict, res, wall, keep_records) -> dict:
+    """Write a specimen's records (if kept) and its summary last; ``res`` a Result or the
+    summary of a failure."""
+    from ..io.files import atomic_write, records_csv, _jsonable
+
+    out = specimen_dir(root, lam, k)
+    os.makedirs(out, exist_ok=True)
+    if isinstance(res, dict):
+        summary = res
+    else:
+        summary = dict(res.summary)
+        if keep_records:
+            atomic_write(os.path.join(out, "records.csv"), records_csv(res.records))
     summary.update({"lambda": float(lam), "index": int(k), "seed": int(base_dict["specimen"]["seed"]),
-                    "wall_time_s": time.perf_counter() - t0})
-    if summary["outcome"] != INTERRUPTED:
-        os.makedirs(out, exist_ok=True)
-        atomic_write(os.path.join(out, "summary.json"), json.dumps(_jsonable(summary), indent=1) + "\n")
+                    "wall_time_s": wall})
+    atomic_write(os.path.join(out, "summary.json"), json.dumps(_jsonable(summary), indent=1) + "\n")
     return summary
+
+
+def chunks(tasks, size=None):
+    """``tasks`` in consecutive groups of ``size`` (BATCH)."""
+    size = size or BATCH
+    return [tasks[a:a + size] for a in range(0, len(tasks), size)]
 
 
 def _check_base(root: str, base: Config):
@@ -212,11 +252,12 @@ def run_ensemble(base: Config, lambdas, specimens: int, root: str, jobs: int = 1
 
 
 def _run_here(bd, tasks, root, progress, keep_records) -> bool:
-    """Run ``tasks`` in this process; True if interrupted."""
+    """Run ``tasks`` in this process (in batches); True if interrupted."""
     bar = _Bar(len(tasks), progress)
     try:
-        for lam, k in tasks:
-            bar.advance(run_specimen(bd, lam, k, root, keep_records))
+        for chunk in chunks(tasks):
+            for summary in run_specimens(bd, chunk, root, keep_records):
+                bar.advance(summary)
     except KeyboardInterrupt:
         return True
     finally:
@@ -240,20 +281,23 @@ def _run_pool(bd, pending, root, jobs, petsc_args, progress, keep_records=True) 
     ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init,
                              initargs=(tuple(petsc_args),))
     try:
-        futs = {ex.submit(run_specimen, bd, lam, k, root, keep_records): (lam, k) for lam, k in pending}
+        # batches of BATCH, dealt round-robin so that the workers finish together
+        futs = {ex.submit(run_specimens, bd, chunk, root, keep_records): chunk
+                for chunk in chunks(pending, min(BATCH, max(1, -(-len(pending) // jobs))))}
         lost = 0
         for f in as_completed(futs):
             try:
-                s = f.result()
+                done = f.result()
             except KeyboardInterrupt:
                 raise
             except BrokenProcessPool:  # a worker died (memory, signal): those specimens stay to do
-                lost += 1
+                lost += len(futs[f])
                 continue
             except Exception as e:  # noqa: BLE001 - an error outside the run: record it, go on
-                lam, k = futs[f]
-                s = _record_failure(root, lam, k, bd, f"worker process failed: {type(e).__name__}: {e}")
-            bar.advance(s)
+                done = [_record_failure(root, lam, k, bd, f"worker process failed: {type(e).__name__}: {e}")
+                        for lam, k in futs[f]]
+            for s in done:
+                bar.advance(s)
         if lost:
             bar.stop()
             ex.shutdown()

@@ -65,7 +65,7 @@ def fig5(out, base):
     """One λ = 0.5 specimen: the lone specimen of the default seed (``ncdtruss run`` at
     the defaults draws the same one)."""
     from ..io.files import table_csv, atomic_write
-    from ..driver import run
+    from ..execute import run
     from ..io.series import SeriesWriter
 
     cfg = copy.deepcopy(base)

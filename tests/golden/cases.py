@@ -37,6 +37,13 @@ CASES = {
     "mpi2-relaxed": (["load.increments=40"], 2, "run"),
     # a small ensemble: per-specimen summaries and the aggregate tables
     "ensemble": (["specimen.nx=6", "specimen.ny=6", "load.increments=20"], 1, "ensemble"),
+    # the batch engine (the default path of the event scheme): one run, and an ensemble
+    # whose specimens go through it together
+    "batch-event": (["scheme.name=event", "solver.engine=auto"], 1, "run"),
+    "batch-strain": (["scheme.name=event", "solver.engine=auto", "load.control=strain", "load.increments=30"], 1,
+                     "run"),
+    "batch-ensemble": (["scheme.name=event", "solver.engine=auto", "specimen.nx=8", "specimen.ny=8",
+                        "load.increments=20"], 1, "ensemble"),
 }
 # Cases compared to a relative tolerance instead of bit for bit, and why. Two MPI ranks
 # are not bit-reproducible from one run to the next (measured: the last 2-3 digits move,

@@ -1,0 +1,31 @@
+"""Running a configuration: through the batch engine when it can take the run, else the
+scalar path (:class:`~ncdtruss.driver.Run`). ``ncdtruss.run(cfg)`` is :func:`run`."""
+from __future__ import annotations
+
+from .config import Config
+from .driver import Run
+from .specimen import Specimen
+
+
+def run(cfg: Config | None = None, specimen: Specimen | None = None, observers=()):
+    """Run one specimen through ``cfg``'s load history; returns a :class:`~ncdtruss.records.Result`.
+
+    >>> from ncdtruss import Config, run
+    >>> res = run(Config())                    # the paper's defaults
+    >>> res.summary["outcome"], res["sigma22"][-1]
+    """
+    cfg = (cfg or Config()).validate()
+    return execute(Run(cfg, specimen, observers))
+
+
+def execute(run, restart=False):
+    """Run ``run`` through the batch engine (a batch of one) when it can take it
+    (:func:`ncdtruss.batch.eligible`), else the scalar path; returns its Result."""
+    from .batch import eligible
+
+    if not restart and not run.state.records and eligible(run.cfg, run.comm):
+        from .batch.engine import Engine
+
+        return Engine([run]).run()[0]
+    return run.run()
+
