@@ -482,7 +482,6 @@ def main(argv=None):
           f"specimens {args.first}..{args.first + args.specimens - 1} of seed {args.seed}, "
           f"{args.repeats} repeat(s), OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}")
     if args.compare:
-        import ncdtruss
         from ncdtruss import run
 
         cfg = ncdtruss_config(args.first, args)

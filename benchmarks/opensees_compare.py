@@ -499,7 +499,7 @@ def ensure_venv(venv, log):
 
 
 def run_child(cmd, timeout):
-    b0, t0 = busy_cpu_s(), perf()
+    t0 = perf()
     try:
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, stdin=subprocess.DEVNULL)
     except subprocess.TimeoutExpired:

@@ -1,7 +1,8 @@
-"""Summary table of a fuzz run (``make stress``): specimens tried, outcomes, failure
-reasons, ladder rungs used, by disorder and by control.
+#!/usr/bin/env python
+"""Summary tables of a fuzz run (``make stress``): outcomes, failure reasons, ladder rungs,
+by disorder and by control; exit 1 if any specimen ended as a solver failure.
 
-    python benchmarks/stress_summary.py output/stress/fuzz-*.jsonl
+    python benchmarks/stress_summary.py output/stress/fuzz-*.jsonl [--csv summary.csv]
 """
 import collections
 import json
@@ -9,57 +10,59 @@ import re
 import sys
 
 import numpy as np
+from common import Table, parser, write_tables
+
+OUTCOMES = ("completed", "runaway", "mechanism", "solver_failure")
 
 
-def main(paths):
+def main(argv=None):
+    ap = parser(__doc__, "only the outcome and rung tables (no reasons, no breakdowns)",
+                "also write the outcome table as CSV to PATH")
+    ap.add_argument("logs", nargs="+", help="JSON-lines files of tests/test_fuzz.py (NCD_FUZZ_LOG)")
+    a = ap.parse_args(argv)
     rows = []
-    for p in paths:
+    for p in a.logs:
         with open(p) as fh:
             rows += [json.loads(ln) for ln in fh if ln.strip()]
     if not rows:
-        print("no fuzz records found in", " ".join(paths))
+        print("no fuzz records found in", " ".join(a.logs))
         return 1
-    n = len(rows)
+    n, walls = len(rows), [r["wall"] for r in rows]
     out = collections.Counter(r["outcome"] for r in rows)
-    print(f"specimens tried: {n}  (particles {min(r['particles'] for r in rows)}-"
-          f"{max(r['particles'] for r in rows)}, wall per specimen median "
-          f"{np.median([r['wall'] for r in rows]):.3g} s, max {max(r['wall'] for r in rows):.3g} s)")
-    print()
-    print(f"{'outcome':16s} {'count':>6s} {'share':>7s}")
-    for o in ("completed", "runaway", "mechanism", "solver_failure"):
-        print(f"{o:16s} {out.get(o, 0):6d} {out.get(o, 0) / n:7.1%}")
-    print()
-    print("reasons (numbers masked):")
-    reasons = collections.Counter(re.sub(r"(?<![A-Za-z_\d])-?\d[\d.e+-]*", "#", r["reason"]) for r in rows if r["reason"])
-    for why, k in reasons.most_common(12):
-        print(f"  {k:6d}  {why}")
-    print()
-    halv = sum(r["rungs"]["halvings"] > 0 for r in rows)
-    cont = sum(r["rungs"]["continuations"] > 0 for r in rows)
-    steps = [r["rungs"]["descent_steps"] for r in rows if r["rungs"]["descent_steps"]]
-    print("ladder rungs used (specimens):")
-    plain = sum(r["rungs"]["halvings"] == 0 and r["rungs"]["continuations"] == 0 for r in rows)
-    print(f"  Newton only            {plain:6d}")
-    print(f"  load-step halving      {halv:6d}")
-    print(f"  energy-descent path    {cont:6d}  (descent steps per specimen: median "
-          f"{np.median(steps) if steps else 0:.0f}, max {max(steps) if steps else 0})")
-    ended = collections.Counter((r["outcome"], r["rungs"]["continuations"] > 0) for r in rows)
-    print(f"  of those on the descent path: {ended[('completed', True)]} completed, "
-          f"{ended[('runaway', True)]} runaway, {ended[('solver_failure', True)]} solver failures")
-    print()
-    print(f"{'disorder':>10s} {'n':>5s} {'completed':>9s} {'runaway':>8s} {'mechanism':>9s} {'failure':>8s}")
-    for lo in np.arange(0.0, 1.0, 0.2):
-        sel = [r for r in rows if lo <= r["case"]["disorder"] < lo + 0.2 + (1e-9 if lo >= 0.8 else 0)]
-        c = collections.Counter(r["outcome"] for r in sel)
-        print(f"{lo:4.1f}-{lo + 0.2:3.1f}  {len(sel):5d} {c['completed']:9d} {c['runaway']:8d} "
-              f"{c['mechanism']:9d} {c['solver_failure']:8d}")
-    print()
-    for ctl in ("stress", "strain"):
-        sel = [r for r in rows if r["case"]["control"] == ctl]
-        c = collections.Counter(r["outcome"] for r in sel)
-        print(f"{ctl} control: {len(sel)} specimens, " + ", ".join(f"{k} {v}" for k, v in sorted(c.items())))
+    rungs = [r["rungs"] for r in rows]
+    steps = [g["descent_steps"] for g in rungs if g["descent_steps"]]
+    on_path = collections.Counter(r["outcome"] for r, g in zip(rows, rungs) if g["continuations"] > 0)
+    t = Table("outcomes", f"specimens tried: {n} (particles {min(r['particles'] for r in rows)}-"
+              f"{max(r['particles'] for r in rows)}; wall per specimen median {np.median(walls):.3g} s, max "
+              f"{max(walls):.3g} s)", ["outcome", "count", "share"])
+    for o in OUTCOMES:
+        t.add(o, [out.get(o, 0), out.get(o, 0) / n], [str, ".1%"])
+    g = Table("rungs", "ladder rungs used (specimens)", ["rung", "specimens", "note"])
+    g.add("Newton only", [sum(x["halvings"] == 0 and x["continuations"] == 0 for x in rungs), ""])
+    g.add("load-step halving", [sum(x["halvings"] > 0 for x in rungs), ""])
+    g.add("energy-descent path", [sum(x["continuations"] > 0 for x in rungs),
+                                  f"steps median {np.median(steps) if steps else 0:.0f}, max {max(steps, default=0)}; "
+                                  f"ended {on_path['completed']} completed, {on_path['runaway']} runaway, "
+                                  f"{on_path['solver_failure']} solver failures"])
+    tables = [t, g]
+    if not a.quick:
+        why = Table("reasons", "reasons (numbers masked)", ["reason", "count"])
+        masked = collections.Counter(re.sub(r"(?<![A-Za-z_\d])-?\d[\d.e+-]*", "#", r["reason"]) for r in rows
+                                     if r["reason"])
+        for text, k in masked.most_common(12):
+            why.add(text, [k])
+        d = Table("by", "by disorder and by control", ["disorder / control", "n", *OUTCOMES])
+        for label, sel in [(f"{lo:.1f}-{lo + 0.2:.1f}", lambda c, lo=lo: lo <= c["disorder"] < lo + 0.2 + (lo >= 0.8))
+                           for lo in np.arange(0.0, 1.0, 0.2)] + [(k, lambda c, k=k: c["control"] == k)
+                                                                  for k in ("stress", "strain")]:
+            c = collections.Counter(r["outcome"] for r in rows if sel(r["case"]))
+            d.add(label, [sum(c.values())] + [c[o] for o in OUTCOMES])
+        tables += [why, d]
+    write_tables(tables, None)
+    if a.csv:
+        t.csv(a.csv)
     return 0 if out.get("solver_failure", 0) == 0 else 1
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    sys.exit(main())

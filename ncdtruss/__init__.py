@@ -5,14 +5,27 @@ solver → attach_detach → run, with config, io and the CLI at the edge.
 PETSc is imported lazily (see ``ncdtruss._petsc``) so that command-line options can
 reach ``petsc4py.init`` first.
 """
-from .bonds import Bonds, initial_bonds, interaction_radius
-from .config import Config, load as load_config
-from .errors import InputError
-from .moduli import normalization
-from .records import Result
-from .driver import Run, make_specimen
-from .execute import run
-from .specimen import Specimen, generate, read_positions
+# the public names, imported on first use (``import ncdtruss.cli`` stays light: the
+# command line imports only what the command needs)
+_EXPORTS = {
+    "Bonds": "bonds", "initial_bonds": "bonds", "interaction_radius": "bonds",
+    "Config": "config", "load_config": ("config", "load"), "InputError": "errors",
+    "normalization": "moduli", "Result": "records", "Run": "driver", "make_specimen": "driver",
+    "run": "execute", "Specimen": "specimen", "generate": "specimen", "read_positions": "specimen",
+}
+
+
+def __getattr__(name):
+    where = _EXPORTS.get(name)
+    if where is None:
+        raise AttributeError(f"module 'ncdtruss' has no attribute {name!r}")
+    module, attr = (where, name) if isinstance(where, str) else where
+    import importlib
+
+    value = getattr(importlib.import_module(f".{module}", __name__), attr)
+    globals()[name] = value
+    return value
+
 
 __version__ = "0.1.0"
 

@@ -35,8 +35,22 @@ def _debian_candidates():
     return seen
 
 
+# Open MPI's start-up of a process not launched by mpiexec (a singleton) costs ~0.3 s here
+# unless it stays isolated and uses shared memory only: set for such processes alone
+# (under mpiexec, or when the user chose, nothing is changed)
+SINGLETON_MPI = {"OMPI_MCA_ess_singleton_isolated": "1", "OMPI_MCA_btl": "self,vader", "OMPI_MCA_pml": "ob1"}
+LAUNCHED_BY_MPIEXEC = ("OMPI_COMM_WORLD_SIZE", "PMIX_RANK", "PMI_SIZE", "PMI_RANK", "MPI_LOCALNRANKS")
+
+
+def _quick_singleton_mpi():
+    if not any(k in os.environ for k in LAUNCHED_BY_MPIEXEC):
+        for k, v in SINGLETON_MPI.items():
+            os.environ.setdefault(k, v)
+
+
 def import_petsc4py():
     """Import and return the ``petsc4py`` package (not yet initialised)."""
+    _quick_singleton_mpi()
     try:
         import petsc4py  # noqa: F401
         return petsc4py

@@ -4,18 +4,22 @@ A bond is (I, J, s): it joins particle I to the image of particle J shifted by `
 in x, s ∈ {−1, 0, 1}, with rest length d0. Bonds are kept as arrays with I < J. The
 bond vector is ``r = x_J + s L e1 − x_I``.
 
-The search is a k-d tree with a periodic box in x (``scipy.spatial.cKDTree`` with
-``boxsize``), y padded so that it never wraps: O(n log n), never all pairs. Because
-R < L/2 (checked), each pair has at most one image within R.
+The search is a cell list in numpy (cells of at least R, periodic in x: each pair within R
+is in the same or a neighbouring cell) up to ``CELL_LIST_MAX`` particles, and a k-d tree
+with a periodic box in x above (``scipy.spatial.cKDTree`` with ``boxsize``, y padded so
+that it never wraps): O(n) or O(n log n), never all pairs; both give the same pairs in
+the same order. Because R < L/2 (checked), each pair has at most one image within R.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .errors import InputError
+
+# the cell list up to this many particles (no scipy import, faster at paper size)
+CELL_LIST_MAX = 20000
 
 
 def interaction_radius(connectivity: float, ax: float, ay: float) -> float:
@@ -92,32 +96,73 @@ def bond_vectors(x: np.ndarray, period: float, i, j, shift) -> np.ndarray:
 def pairs_within(x: np.ndarray, period: float, radius: float):
     """All pairs (i < j, shift) whose nearest image is within ``radius``.
 
-    Returns (i, j, shift, d) arrays. x may hold unwrapped coordinates.
+    Returns (i, j, shift, d) arrays, sorted by (i, j, shift). x may hold unwrapped
+    coordinates.
     """
     n = len(x)
+    e = np.zeros(0, np.int64)
     if n < 2:
-        e = np.zeros(0, np.int64)
         return e, e, e, np.zeros(0)
+    a, b = (_cell_list if n <= CELL_LIST_MAX else _tree)(x, period, radius)
+    if len(a) == 0:
+        return e, e, e, np.zeros(0)
+    i, j = np.minimum(a, b).astype(np.int64), np.maximum(a, b).astype(np.int64)
+    dx = x[j, 0] - x[i, 0]
+    shift = -np.rint(dx / period).astype(np.int64)
+    r = bond_vectors(x, period, i, j, shift)
+    d = np.hypot(r[:, 0], r[:, 1])
+    keep = d <= radius
+    i, j, shift, d = i[keep], j[keep], shift[keep], d[keep]
+    if len(i) == 0:
+        return e, e, e, np.zeros(0)
+    key = pair_keys(i, j, shift, n)
+    order = np.argsort(key, kind="stable")
+    first = np.r_[True, key[order][1:] != key[order][:-1]]   # (a pair seen twice: a narrow strip)
+    order = order[first]
+    return i[order], j[order], shift[order], d[order]
+
+
+def _tree(x, period, radius):
+    from scipy.spatial import cKDTree
+
     xw = np.mod(x[:, 0], period)
     xw[xw >= period] -= period
     y = x[:, 1] - x[:, 1].min()
     ybox = float(y.max()) + 2.0 * radius + 1.0
     tree = cKDTree(np.column_stack([xw, y]), boxsize=[period, ybox])
     pairs = tree.query_pairs(radius * (1 + 1e-12), output_type="ndarray")
-    if len(pairs) == 0:
-        e = np.zeros(0, np.int64)
-        return e, e, e, np.zeros(0)
-    i = pairs[:, 0].astype(np.int64)
-    j = pairs[:, 1].astype(np.int64)
-    swap = i > j
-    i[swap], j[swap] = j[swap], i[swap].copy()
-    dx = x[j, 0] - x[i, 0]
-    shift = -np.rint(dx / period).astype(np.int64)
-    r = bond_vectors(x, period, i, j, shift)
-    d = np.hypot(r[:, 0], r[:, 1])
-    keep = d <= radius
-    order = np.lexsort((shift[keep], j[keep], i[keep]))
-    return i[keep][order], j[keep][order], shift[keep][order], d[keep][order]
+    return pairs[:, 0], pairs[:, 1]
+
+
+def _cell_list(x, period, radius):
+    """Candidate pairs (a, b) of particles in the same or neighbouring cells: cells of at
+    least ``radius`` in both directions, periodic in x; half the neighbours, so each pair
+    once (twice only when there are fewer than three cells across the period)."""
+    n = len(x)
+    height = float(x[:, 1].max() - x[:, 1].min())
+    h = max(radius, np.sqrt(period * max(height, radius) / n))   # cells >= R, not many more than particles
+    ncx = max(int(period // h), 1)
+    xw = np.mod(x[:, 0], period)
+    cx = np.minimum((xw * (ncx / period)).astype(np.int64), ncx - 1)
+    cy = ((x[:, 1] - x[:, 1].min()) / h).astype(np.int64)
+    ncy = int(cy.max()) + 1
+    cell = cy * ncx + cx
+    order = np.argsort(cell, kind="stable")
+    sc = cell[order]
+    first = np.searchsorted(sc, np.arange(ncx * ncy + 1))
+    out_a, out_b = [], []
+    for ox, oy in ((0, 0), (1, 0), (-1, 1), (0, 1), (1, 1)):
+        ny_ = cy + oy
+        nb = np.where(ny_ < ncy, ny_ * ncx + (cx + ox) % ncx, ncx * ncy)   # (the last, empty bin)
+        lo, cnt = first[nb], first[np.minimum(nb + 1, ncx * ncy)] - first[nb]
+        cnt[nb == ncx * ncy] = 0
+        a = np.repeat(np.arange(n), cnt)
+        off = np.arange(len(a)) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        b = order[np.repeat(lo, cnt) + off]
+        keep = a < b if (ox, oy) == (0, 0) else a != b
+        out_a.append(a[keep])
+        out_b.append(b[keep])
+    return np.concatenate(out_a), np.concatenate(out_b)
 
 
 class VerletList:

@@ -84,6 +84,9 @@ class SchemeConfig:
     max_rounds: int = 10000      # bound on update rounds at one load (relaxed, event)
     max_step: float = 0.05       # event: largest load step along the path, as a fraction of the branch
     load_tol: float = 1e-9       # event: tolerance on the event load, as a fraction of the branch
+    max_events: int = 1000000    # budget: detachments + attachments after which the run ends (outcome
+                                 # "budget", records kept); 0: no limit
+    max_seconds: float = 0.0     # budget: wall seconds after which the run ends the same way; 0: no limit
 
 
 @dataclass
@@ -161,6 +164,9 @@ class Config:
         _check(0 < sc.max_step <= 1, "scheme.max_step", sc.max_step, "a fraction of the branch in (0, 1]")
         _check(0 < sc.load_tol < sc.max_step, "scheme.load_tol", sc.load_tol,
                "a fraction of the branch in (0, scheme.max_step)")
+        _check(sc.max_events >= 0, "scheme.max_events", sc.max_events, "an integer >= 0 (0: no limit)")
+        _check(sc.max_seconds >= 0 and math.isfinite(sc.max_seconds), "scheme.max_seconds", sc.max_seconds,
+               "a number of seconds >= 0 (0: no limit)")
         _check(so.max_halvings >= 0, "solver.max_halvings", so.max_halvings, "an integer >= 0")
         _check(so.runaway_strain > 0, "solver.runaway_strain", so.runaway_strain, "a positive number")
         o = self.output

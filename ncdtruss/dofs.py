@@ -26,8 +26,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from .element import geometry
 
@@ -55,6 +53,29 @@ class DofMap:
     @property
     def n_rattlers(self) -> int:
         return int((~self.active).sum())
+
+
+def components(n, i, j):
+    """A component label for each of ``n`` particles of the graph with edges (i, j): the
+    smallest particle index of its component (numpy label propagation with pointer
+    jumping up to 20,000 particles, scipy's connected_components above)."""
+    i, j = np.asarray(i, np.int64), np.asarray(j, np.int64)
+    if n > 20000:
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        _, label = connected_components(coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n)), directed=False)
+        return label
+    label = np.arange(n)
+    while True:
+        m = np.minimum(label[i], label[j])
+        new = label.copy()
+        np.minimum.at(new, i, m)
+        np.minimum.at(new, j, m)
+        new = new[new]
+        if np.array_equal(new, label):
+            return label
+        label = new
 
 
 def rigid(n, i, j, kxx, kxy, kyy, fix_y):
@@ -99,9 +120,8 @@ def build_dofmap(specimen, x, period, bonds, c0=1.0, control="stress"):
             # until bonds attach (or the flow runs away), which the solver must follow
             ok |= top & (scale > 0)
         # floating clusters: no path to the bottom row
-        g = coo_matrix((np.ones(ab.sum()), (bonds.i[ab], bonds.j[ab])), shape=(n, n))
-        ncomp, label = connected_components(g, directed=False)
-        grounded = np.zeros(ncomp, bool)
+        label = components(n, bonds.i[ab], bonds.j[ab])
+        grounded = np.zeros(n, bool)
         grounded[label[bottom & active & ok]] = True
         ok &= grounded[label]
         new_active = active & ok
@@ -112,8 +132,7 @@ def build_dofmap(specimen, x, period, bonds, c0=1.0, control="stress"):
     ab = active[bonds.i] & active[bonds.j] if len(bonds) else np.zeros(0, bool)
     fix_x = np.zeros(n, bool)
     if active.any():
-        g = coo_matrix((np.ones(ab.sum()), (bonds.i[ab], bonds.j[ab])), shape=(n, n))
-        _, label = connected_components(g, directed=False)
+        label = components(n, bonds.i[ab], bonds.j[ab])
         cand = specimen.bottom[active[specimen.bottom]]  # bottom row in x-cell order
         _, first = np.unique(label[cand], return_index=True)
         fix_x[cand[first]] = True

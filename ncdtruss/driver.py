@@ -18,6 +18,7 @@ import time
 import numpy as np
 
 from ._petsc import event
+from .budget import Budget
 from .bonds import VerletList, check_radius, initial_bonds, interaction_radius
 from .config import Config
 from .control import make_control
@@ -91,6 +92,7 @@ class Run:
         b = self.initial_bonds
         self.max_move = 0.05 * float(b.d0.min()) if len(b) else 0.05 * min(sp.ax, sp.ay)
         self.state = state if state is not None else RunState.initial(sp, self.initial_bonds)
+        self.budget = Budget(cfg.scheme)
         self.topology.restore(self.state, self.control)
 
     def height(self, x) -> float:

@@ -32,6 +32,23 @@ def geometry(x, period, i, j, shift):
     return r, d, n
 
 
+def geometry_components(x, period, i, j, shift):
+    """Lengths d (b,) and unit vector components nx, ny (b,) of the bonds: the same
+    quantities as :func:`geometry`, in 1D arrays from flat gathers (a few times faster
+    than the 2D fancy indexing, which matters in the batch engine's inner loop).
+    ``period`` may be an array (one L per bond)."""
+    xf = np.asarray(x).reshape(-1)
+    i2, j2 = 2 * np.asarray(i), 2 * np.asarray(j)
+    rx = xf.take(j2)
+    rx -= xf.take(i2)
+    rx += shift * period
+    ry = xf.take(j2 + 1)
+    ry -= xf.take(i2 + 1)
+    d = np.sqrt(rx * rx + ry * ry)
+    inv = 1.0 / d
+    return d, rx * inv, ry * inv
+
+
 def axial_force(d, d0, c0=1.0):
     """f = c0 (d − d0)/d0, tension positive (eq 4 below detachment)."""
     return c0 * (d - d0) / d0

@@ -98,4 +98,5 @@ def update_bonds(run, st) -> bool:
             st.events.append((np.full(m, state), np.full(m, st.load), np.full(m, kind, int), b.i, b.j, b.shift,
                               d, b.d0, np.full(m, st.avalanche)))
     run.topology.drop(st)
+    run.budget.check(st)
     return True

@@ -175,3 +175,24 @@ def test_every_bad_input_is_one_clear_line_and_exit_2(tmp_path, capsys, args, ne
     assert err.count("\n") == 1 and err.startswith("ncdtruss: error: "), err
     assert needle in err, err
     assert not (tmp_path / "out" / "records.csv").exists()
+
+
+@pytest.mark.parametrize("engine", ["auto", "snes"])
+def test_an_event_budget_ends_the_run_with_its_records(tmp_path, engine):
+    p = run_cli("run", "--set", "scheme.max_events=40", "--set", f"solver.engine={engine}", "-o", str(tmp_path / "b"))
+    assert p.returncode == 6, p.stderr
+    s = read_summary(str(tmp_path / "b"))
+    assert s["outcome"] == "budget" and "scheme.max_events = 40" in s["reason"]
+    assert 40 < s["detachments"] + s["attachments"] <= 40 + 20        # stops at the update that passed it
+    rec = read_records(str(tmp_path / "b"))
+    assert len(rec["state"]) == s["states"] > 10 and rec["detachments"][-1] <= s["detachments"]
+
+
+def test_dense_slips_are_announced_with_an_estimate(tmp_path):
+    p = run_cli("run", "--set", "material.detach_strain=1e-5", "--set", "load.control=strain",
+                "--set", "scheme.max_events=2000", "-o", str(tmp_path / "d"))
+    assert p.returncode == 6
+    line = [ln for ln in p.stderr.splitlines() if "attach/detach events" in ln]
+    assert len(line) == 1 and "scheme.max_events = 2000" in line[0]
+    est = int(line[0].split("about ")[1].split(" attach")[0].replace(",", ""))
+    assert est > 20000

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._petsc import event
-from ..element import element_forces, element_tangents
+from ..element import element_tangents, geometry_components
 
 
 def _offsets(sizes):
@@ -36,9 +36,10 @@ class BatchArrays:
         self.radius = cat([np.full(len(ln.pairs), ln.radius) for ln in lanes])
         self.c0 = np.array([ln.c0 for ln in lanes])
         edof = [ln.solver.edof + np.where(ln.solver.edof >= 0, self.do[k], 0) for k, ln in enumerate(lanes)]
-        flat = cat(edof).reshape(-1) if edof else np.zeros(0, np.int64)
-        self.res_index = np.flatnonzero(flat >= 0)
-        self.res_dof = flat[self.res_index]
+        e = cat(edof) if edof else np.zeros((0, 5), np.int64)
+        self.nq = int(self.do[-1])
+        # the unknown of each element entry, column by column, fixed ones to a spare bin nq
+        self.dofs5 = np.where(e >= 0, e, self.nq).T.reshape(-1)
         # unknowns -> positions: particle unknowns and the period
         self.fx_dof = cat([self.do[k] + np.arange(len(ln.solver.dm.free_flat)) for k, ln in enumerate(lanes)])
         self.fx_flat = cat([ln.solver.dm.free_flat + 2 * self.po[k] for k, ln in enumerate(lanes)])
@@ -50,7 +51,6 @@ class BatchArrays:
         self.load_lane = cat([np.full(len(ln.solver.load_dofs), k) if ln.control.name == "stress" else
                               np.zeros(0, np.int64) for k, ln in enumerate(lanes)])
         self.ntop = np.array([len(ln.specimen.top) for ln in lanes], float)
-        self.nq = int(self.do[-1])
         self.nonempty = np.flatnonzero(np.diff(self.pa) > 0)
         self.detach_strain = np.array([ln.run.detach_strain for ln in lanes])
         self._share(lanes)
@@ -86,11 +86,8 @@ class BatchArrays:
         return x, period
 
     def geometry(self, x, period):
-        """Bond vectors of every pair: lengths d (P,) and unit vectors n (P, 2)."""
-        r = x[self.pj] - x[self.pi]
-        r[:, 0] += self.ps * period[self.pair_lane]
-        d = np.hypot(r[:, 0], r[:, 1])
-        return d, r / d[:, None]
+        """Lengths d (P,) and unit vector components nx, ny (P,) of every pair."""
+        return geometry_components(x, period.take(self.pair_lane), self.pi, self.pj, self.ps)
 
     def lane_max(self, values):
         """The largest of ``values`` (P,) over each lane's pairs (−inf for a lane without)."""
@@ -115,19 +112,21 @@ class BatchArrays:
             return self.lane_max(e)
 
     # -- kernels --------------------------------------------------------------------------
-    def residual(self, d, n, d0, solve, period, sigma):
+    def residual(self, d, nx, ny, d0, solve, period, sigma):
         """R (nq,) of every lane: the internal forces of the bonds in the solve (``solve``
         mask over pairs) minus the dead load σ L / n_top on the top rows (stress lanes)."""
         with event("kernels"):
-            f = np.where(solve, self.c0[self.pair_lane] * (d - d0) / d0, 0.0)
-            fe = element_forces(n, f, self.ps).reshape(-1)
-            R = np.bincount(self.res_dof, weights=fe[self.res_index], minlength=self.nq)
+            f = self.c0.take(self.pair_lane) * (d - d0) / d0
+            f[~solve] = 0.0
+            fx, fy = f * nx, f * ny
+            w = np.concatenate([-fx, -fy, fx, fy, self.ps * fx])
+            R = np.bincount(self.dofs5, weights=w, minlength=self.nq + 1)[: self.nq]
             if len(self.load_dof):
                 k = self.load_lane
                 R[self.load_dof] -= sigma[k] * period[k] / self.ntop[k]
         return R
 
-    def jacobian(self, lane, solver, d, n, d0, solve, sigma):
+    def jacobian(self, lane, solver, d, nx, ny, d0, solve, sigma):
         """CSR values of ``lane``'s Jacobian (its ``solver.pattern``) at the pair geometry
         d, n (all lanes' arrays) and load σ: element tangents of the pattern's pairs,
         zero where the pair is not a bond in the solve, and the load coupling −σ/n_top."""
@@ -137,7 +136,7 @@ class BatchArrays:
             dd, dd0 = d[pp], d0[pp]
             c0 = self.c0[lane]
             f = np.where(on, c0 * (dd - dd0) / dd0, 0.0)
-            ke = element_tangents(n[pp], dd, dd0, f, self.ps[pp], c0)
+            ke = element_tangents(np.column_stack([nx[pp], ny[pp]]), dd, dd0, f, self.ps[pp], c0)
             ke[~on] = 0.0
         with event("assembly"):
             extra = None

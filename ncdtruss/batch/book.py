@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..dofs import build_dofmap, rigid
+from ..dofs import build_dofmap, components, rigid
 from ..records import append_row, make_row
 from ..state import RunEnded
 from .rules import lane_energy, lane_update, top_reaction
@@ -19,7 +19,7 @@ class LaneBook:
             sigma = self.control.sigma(st.load)
             force = sigma * st.period
         else:
-            force = top_reaction(self.pairs, self.solve_mask, self.d, self.n, self.c0, self.specimen.top)
+            force = top_reaction(self.pairs, self.solve_mask, self.d, self.nx, self.ny, self.c0, self.specimen.top)
             sigma = force / st.period
         u = lane_energy(self.d, self.pairs.d0, self.solve_mask, self.c0)
         row = make_row(self.run, st, branch, increment, rnd, elastic, force, sigma, u,
@@ -61,6 +61,7 @@ class LaneBook:
                 st.attached_since.append(self._bonds_of(att))
         self.refresh = True
         self.prev = None
+        self.run.budget.check(st)
         if self._dofs_may_change(det, att):
             self.build()          # a particle became a rattler or joined again: a new DOF map
             self.q = self.unknowns()
@@ -77,10 +78,10 @@ class LaneBook:
     def _dofs_may_change(self, det, att) -> bool:
         """Whether the DOF map (which particles are in the solve) may differ after these
         events: built again only then. An attachment to a particle out of the solve may
-        bring it back; a detachment can only loosen its two particles: if both are still
-        held (build_dofmap's rigidity test) and keep three bonds or more, the map is the
-        same; else the whole map is checked (a rattler's loss can loosen its neighbours, a
-        cluster may come loose)."""
+        bring it back; a detachment can only loosen its two particles and cut a cluster
+        loose: if both are still held (build_dofmap's rigidity test) and every particle
+        in the solve still has a path to the bottom, the map is the same; else it is built
+        again and compared (a rattler's loss can loosen its neighbours)."""
         act = self.solver.dm.active
         p = self.pairs
         if len(att) and not (act[p.i[att]] & act[p.j[att]]).all():
@@ -88,16 +89,35 @@ class LaneBook:
         if not len(det):
             return False
         solve = self.solve_after_update()
-        i, j, nv = p.i[solve], p.j[solve], self.n[solve]
+        i, j, nx, ny = p.i[solve], p.j[solve], self.nx[solve], self.ny[solve]
         w = self.c0 / p.d0[solve]
-        ok, _ = rigid(self.specimen.n, i, j, w * nv[:, 0] ** 2, w * nv[:, 0] * nv[:, 1], w * nv[:, 1] ** 2,
-                      self.fix_y)
-        deg = np.bincount(np.concatenate([i, j]), minlength=self.specimen.n)
+        ok, _ = rigid(self.specimen.n, i, j, w * nx * nx, w * nx * ny, w * ny * ny, self.fix_y)
         ends = np.unique(np.concatenate([p.i[det], p.j[det]]))
-        if ok[ends].all() and (deg[ends] > 3).all():
+        if ok[ends].all() and (self._still_joined(p.i[det], p.j[det], i, j) or self._grounded(i, j, act)):
             return False
         dm = build_dofmap(self.specimen, self.st.x, self.st.period, p.bonds(), c0=self.c0, control=self.control.name)
         return not (np.array_equal(dm.active, act) and np.array_equal(dm.free_flat, self.solver.dm.free_flat))
+
+    def _still_joined(self, a, b, i, j) -> bool:
+        """Each detached pair (a, b) still has a common neighbour over the bonds (i, j): the
+        graph stays connected (a cheap test that holds in a dense network)."""
+        n = self.specimen.n
+        adj = np.sort(np.concatenate([i * n + j, j * n + i]))          # both directions, by row
+        for p, q in zip(a, b):
+            nb = adj[np.searchsorted(adj, p * n):np.searchsorted(adj, (p + 1) * n)] % n
+            want = nb * n + q
+            at = np.minimum(np.searchsorted(adj, want), len(adj) - 1)
+            if not (adj[at] == want).any():
+                return False
+        return True
+
+    def _grounded(self, i, j, active) -> bool:
+        """Every particle in the solve still has a bond path (bonds i, j) to the bottom row."""
+        label = components(self.specimen.n, i, j)
+        bottom = self.specimen.bottom
+        grounded = np.zeros(self.specimen.n, bool)
+        grounded[label[bottom[active[bottom]]]] = True
+        return bool(grounded[label[active]].all())
 
     def solve_after_update(self):
         return self.pairs.bond & self.solver.in_pattern

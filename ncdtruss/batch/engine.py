@@ -106,8 +106,8 @@ class Engine:
         A = self.arrays
         x, period = A.positions(A.q, A.base_x, A.base_period)
         with event("kernels"):
-            d, n = A.geometry(x, period)
-        R = A.residual(d, n, A.d0, A.solve, period, A.sigma)
+            d, nx, ny = A.geometry(x, period)
+        R = A.residual(d, nx, ny, A.d0, A.solve, period, A.sigma)
         r = np.sqrt(A.lane_sum(R * R, A.do))
         g = A.event_values(d, A.d0, A.solve, A.bond, A.blocked, A.detach_strain)
         its = np.array([ln.its for ln in live])
@@ -116,7 +116,7 @@ class Engine:
         atol = np.array([ln.atol for ln in live])
         conv = (r <= atol) | ((its > 0) & ((r <= SNES_RTOL * r0) | small))
         bad = ~conv & (~np.isfinite(r) | (its >= SNES_MAX_IT) | ((its > 0) & (r > 1e3 * r0)))
-        cache = (x, period, d, n, g, R, r)
+        cache = (x, period, d, nx, ny, g, R, r)
         for k in np.flatnonzero(conv | bad):
             lane = live[k]
             if not lane.done and lane.epoch is A:
@@ -130,23 +130,24 @@ class Engine:
             self._guard(lane, lambda: self._step(lane, k, r[k], r[k] > CHORD_RATE * rate[k], cache))
 
     def _answer(self, lane, k, converged, cache):
-        x, period, d, n, g, R, r = cache
+        x, period, d, nx, ny, g, R, r = cache
         A = self.arrays
         if not converged:
             if np.isfinite(r[k]) and r[k] <= lane.floor:
                 return lane.solved(lane.qi, lane.its)   # at the rounding floor: accepted
             return self.handover(lane)
         pa, pz = A.pa[k], A.pa[k + 1]
-        lane.solved(lane.qi, lane.its, (x[A.po[k]:A.po[k + 1]], float(period[k]), d[pa:pz], n[pa:pz], float(g[k])))
+        lane.solved(lane.qi, lane.its, (x[A.po[k]:A.po[k + 1]], float(period[k]), d[pa:pz], nx[pa:pz], ny[pa:pz],
+                                        float(g[k])))
 
     def _step(self, lane, k, r, slow, cache):
         """One Newton (or chord) step of ``lane``: a new factorization when its bond set
         changed or the chord's rate is slower than CHORD_RATE."""
-        x, period, d, n, g, R, _ = cache
+        x, period, d, nx, ny, g, R, _ = cache
         A = self.arrays
         if lane.refresh or slow:
             with event("assembly"):
-                lane.solver.set_jacobian(A.jacobian(k, lane.solver, d, n, A.d0, A.solve, lane.sigma))
+                lane.solver.set_jacobian(A.jacobian(k, lane.solver, d, nx, ny, A.d0, A.solve, lane.sigma))
             lane.refresh = False
         with event("batch_solve"):
             dq = lane.solver.solve(R[A.do[k]:A.do[k + 1]])

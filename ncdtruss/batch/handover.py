@@ -24,10 +24,10 @@ def continue_in_scalar_path(lane):
     b, k, target, ends = lane.b, lane.k, lane.target, lane.ends
     if lane.mode == RELAX:
         load, elastic = lane.load_here, False
-        st.x, st.period, _, _ = lane.evaluate(lane.q)
+        st.x, st.period = lane.evaluate(lane.q)[:2]
     else:
         q_lo, load, _ = lane.lo
-        st.x, st.period, _, _ = lane.evaluate(q_lo)
+        st.x, st.period = lane.evaluate(q_lo)[:2]
         elastic = lane.elastic or lane.mode == ROOT
     scalar.control.apply(st, None, load)
 

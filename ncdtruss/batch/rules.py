@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..element import element_forces, energy
+from ..element import energy
 
 
 def lane_update(pairs, solve, d, radius, detach_strain, c0, state_index, blocked, reattach):
@@ -43,14 +43,13 @@ def lane_energy(d, d0, solve, c0) -> float:
     return float(energy(d[solve], d0[solve], c0).sum())
 
 
-def top_reaction(pairs, solve, d, n, c0, top) -> float:
-    """Σ over the top row of the y internal force (c0): the reaction under strain control."""
+def top_reaction(pairs, solve, d, nx, ny, c0, top) -> float:
+    """Σ over the top row of the y internal force (c0): the reaction under strain control
+    (the force of a bond in tension pulls I towards J: −f n_y on I, +f n_y on J)."""
     i, j = pairs.i[solve], pairs.j[solve]
-    f = c0 * (d[solve] - pairs.d0[solve]) / pairs.d0[solve]
-    fe = element_forces(n[solve], f, pairs.s[solve])
-    fy = np.bincount(np.concatenate([i, j]), weights=np.concatenate([fe[:, 1], fe[:, 3]]),
-                     minlength=len(pairs.x_ref))
-    return float(fy[top].sum())
+    fy = c0 * (d[solve] - pairs.d0[solve]) / pairs.d0[solve] * ny[solve]
+    on = np.bincount(np.concatenate([i, j]), weights=np.concatenate([-fy, fy]), minlength=len(pairs.x_ref))
+    return float(on[top].sum())
 
 
 def event_values(pairs, solve, d, radius, detach_strain, blocked_mask) -> float:

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..outcomes import COMPLETED, SOLVER_FAILURE
 from ..state import RunEnded
-from ..element import geometry
+from ..element import geometry_components
 from ..problem import newton_tolerances
 from .book import LaneBook
 from .lane import LaneSolver, PairSet
@@ -72,13 +72,12 @@ class Lane(LaneBook):
             self.blocked_mask[:] = blocked
 
     def evaluate(self, q):
-        """Positions, period and the pair geometry (d, n) of the lane's unknowns q."""
+        """Positions, period and the pair geometry (d, nx, ny) of the lane's unknowns q."""
         dm = self.solver.dm
         x = self.solver_base_x.copy()
         x.reshape(-1)[dm.free_flat] = q[: len(dm.free_flat)]
         period = float(q[dm.ldof]) if dm.ldof >= 0 else self.solver_base_period
-        _, d, n = geometry(x, period, self.pairs.i, self.pairs.j, self.pairs.s)
-        return x, period, d, n
+        return (x, period) + geometry_components(x, period, self.pairs.i, self.pairs.j, self.pairs.s)
 
     def unknowns(self):
         """The unknowns of the current state (the layout of the current DOF map)."""
@@ -107,16 +106,16 @@ class Lane(LaneBook):
         self.load_target = None
         self.q = q.copy()
         if geo is None:
-            st.x, st.period, self.d, self.n = self.evaluate(self.q)
+            st.x, st.period, self.d, self.nx, self.ny = self.evaluate(self.q)
             self.g = None
         else:
-            x, st.period, self.d, self.n, self.g = geo
+            x, st.period, self.d, self.nx, self.ny, self.g = geo
             st.x = x.copy()
         if self.pairs.stale(st.x, st.period):        # a pair outside the set may come within R
             self.pairs = PairSet(st.x, st.period, self.pairs.bonds(), self.radius, self.specimen.n)
             self.build()
             self.q = self.unknowns()
-            _, _, self.d, self.n = self.evaluate(self.q)
+            _, _, self.d, self.nx, self.ny = self.evaluate(self.q)
             self.g = None
         if self.g is None:
             self.g = self.event_value()
@@ -234,7 +233,7 @@ class Lane(LaneBook):
         self.control.apply(self.st, None, l_hi)
         if self.control.name == "strain":
             self.solver_base_x[self.specimen.top, 1] = self.st.x[self.specimen.top, 1]
-        self.st.x, self.st.period, self.d, self.n = self.evaluate(self.q)
+        self.st.x, self.st.period, self.d, self.nx, self.ny = self.evaluate(self.q)
         self.g = self.event_value()
         self.settle(l_hi, True, self._after_event)
 

@@ -153,6 +153,7 @@ def main(args, petsc_args):
     run = restore(args.restart, observers, comm=comm) if args.restart else Run(cfg, observers=observers, comm=comm)
     if root and not args.quiet:
         _say_series_size(cfg, run)
+        _say_events(cfg, run)
     t0 = time.perf_counter()
     try:
         result = execute(run, restart=bool(args.restart))
@@ -172,6 +173,23 @@ def main(args, petsc_args):
         if petsc_args:
             warn_unused_options()
     return exit_status(result.outcome)
+
+
+def _say_events(cfg, run):
+    """Before a run with very many events (dense slips): about how many, and the budget."""
+    import math
+
+    from ..budget import MANY_EVENTS, estimate_events
+
+    # the initial modulus of the infinite lambda = 0 lattice (sqrt 2 c0/ax): an order of magnitude
+    est = estimate_events(cfg, len(run.initial_bonds), math.sqrt(2.0) * cfg.material.c0 / cfg.specimen.ax)
+    if est > MANY_EVENTS:
+        sc = cfg.scheme
+        limit = f"scheme.max_events = {sc.max_events}" if sc.max_events else "no scheme.max_events limit"
+        print(f"ncdtruss: this history takes about {est:,} attach/detach events (an estimate from S, the strain "
+              f"path and {len(run.initial_bonds)} bonds; within a factor of about 3), each resolved by the "
+              f"{sc.name} scheme; {limit}, scheme.max_seconds = {sc.max_seconds or 'none'}: past them the run "
+              "ends with the outcome 'budget', its records kept (docs/accuracy.md: when to switch)", file=sys.stderr)
 
 
 def _say_series_size(cfg, run):
