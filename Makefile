@@ -30,7 +30,7 @@ help:
 	@echo "make setup     only install (Debian packages, .venv, the package)"
 
 demo: setup
-	$(VENV)/bin/ncdtruss run -o output/demo
+	$(VENV)/bin/ncdtruss run -o output/demo --overwrite
 
 test: setup
 	$(PY) -m pytest -q

@@ -6,7 +6,7 @@ implementation of the same model (straightforward scipy.sparse + spsolve, the sa
 model and rules), relaxed scheme, 100 increments per branch". This file is that
 implementation, written independently of ``ncdtruss`` (nothing of the model is
 imported from it; it is imported only by ``--compare``), so that agreement between the
-two is a real check of both. It follows docs MODEL.md (/work/shared/MODEL.md):
+two is a real check of both. It follows the model of docs/model.md:
 
 * specimen: nx x ny cells, particle p = j nx + i at x = (i + 1/2 + lam (xi - 1/2)) ax,
   y likewise with eta; ``rng = default_rng(seed)``, xi for all cells, then eta; a
@@ -69,7 +69,7 @@ import scipy.sparse as sps  # noqa: E402
 from scipy.sparse.linalg import MatrixRankWarning, spsolve  # noqa: E402
 from scipy.spatial import cKDTree  # noqa: E402
 
-# defaults of the model (MODEL.md section 5)
+# defaults of the model (docs/model.md §17)
 DISORDER = 0.5
 CONNECTIVITY = 1.1
 DETACH_STRAIN = 0.005

@@ -10,7 +10,7 @@ The network
     length d0 = d), built once here and handed to both codes as a .npz file.
 
 The problem (why strain control, and how the free period is modelled in OpenSees)
-    ncdtruss's period L is an unknown of every solve (macro sigma11 = 0, MODEL §4), and
+    ncdtruss's period L is an unknown of every solve (macro sigma11 = 0, docs/model.md §6), and
     the public interface (``Config``, ``run``) cannot fix it; a fixed period in OpenSees
     alone would be a different problem (dL/L0 = 3.3e-4 at eps22 = -1e-3: positions off by
     up to ~0.07 ax at 200^2). So OpenSees gets L as an unknown too, through a *stitching

@@ -1,4 +1,4 @@
-"""The attach–detach update (paper section 2.3 and 3.2, eq 14–18; MODEL §5).
+"""The attach–detach update (paper section 2.3 and 3.2, eq 14–18; docs/model.md §8).
 
 After a converged equilibrium, with positions held fixed:
 

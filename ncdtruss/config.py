@@ -4,7 +4,7 @@ Every key is typed and range-checked; an unknown key or a bad value raises
 :class:`~ncdtruss.errors.InputError` naming the key (``load.increments``) and what is
 allowed, with the nearest valid key suggested for a misspelling.
 
-Defaults (MODEL §5): λ = 0.5, C = 1.1, c0 = 1, ax = ay = 1, 10 × 10 cells, stress
+Defaults (docs/model.md §17): λ = 0.5, C = 1.1, c0 = 1, ax = ay = 1, 10 × 10 cells, stress
 control 0 → σ_c → 0 with σ_c = −0.015 c0/ax and 100 increments per branch, scheme
 ``event`` (the exact one: relaxed at 100 increments per branch is ~24% off its converged
 answer in residual strain on the default specimen; docs/accuracy.md), S = 0.005.
@@ -39,7 +39,7 @@ SERIES_FIELDS = ("displacement", "particle_id", "boundary", "net_force",
 
 @dataclass
 class SpecimenConfig:
-    """The specimen (MODEL §1–2)."""
+    """The specimen (docs/model.md §2–3)."""
     nx: int = 10                 # cells in x (periodic direction)
     ny: int = 10                 # cells in y (loading direction)
     ax: float = 1.0              # cell width

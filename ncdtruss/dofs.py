@@ -1,4 +1,4 @@
-"""Degrees of freedom: which unknowns are free, fixed, or the period (MODEL §4).
+"""Degrees of freedom: which unknowns are free, fixed, or the period (docs/model.md §6, §12).
 
 Unknowns are current positions. The bottom row has y fixed (u_y = 0, free in x,
 σ12 = 0); the bottom-left particle has x fixed too. Under strain control the top row's
@@ -13,7 +13,7 @@ that the matrix handed to PETSc is never singular because of them:
   removed repeatedly since removing one can loosen its neighbours;
 * a cluster with no bond path to the bottom row (floating).
 
-They keep their positions (MODEL: until an attachment reconnects them). Bonds touching
+They keep their positions (docs/model.md §12: until an attachment reconnects them). Bonds touching
 them are inactive: excluded from the solve and from the detachment test, and their rest
 length follows the current length (the zero-energy motion a rattler would make), so a
 reconnected rattler does not start with a spurious strain. Each remaining cluster

@@ -1,4 +1,4 @@
-"""Truss element kernels (paper eq 4, 19–25; MODEL §3), vectorised over all bonds.
+"""Truss element kernels (paper eq 4, 19–25; docs/model.md §4–5), vectorised over all bonds.
 
 For a bond (I, J, s) with rest length d0 and bond vector r = x_J + s L e1 − x_I:
 
@@ -13,7 +13,7 @@ scaled by s. With the 2 × 2 bond stiffness
 
 the internal force is Bᵀ (f n) and the tangent is Bᵀ K2 B. Its upper-left 4 × 4 block
 is eq 19, k = (c0/d0) G + (f/d)(AᵀA − G) with G = (nA)ᵀ(nA), A = [−I I]; the last row
-and column are the bond's coupling to the period (MODEL §4).
+and column are the bond's coupling to the period (docs/model.md §6).
 
 All functions take arrays of length b and return arrays with a leading bond axis.
 """

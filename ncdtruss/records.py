@@ -25,7 +25,7 @@ COLUMNS = [
     ("round", "-", "update round at this load (relaxed scheme; 0 = first solve)"),
     ("load", "c0/ax or -", "load parameter: sigma22 target (stress control) or eps22 target (strain control)"),
     ("sigma22", "c0/ax", "macro true stress F/L"),
-    ("sigma22_norm", "V_f E", "sigma22 normalized by V_f E (MODEL 7)"),
+    ("sigma22_norm", "V_f E", "sigma22 normalized by V_f E (docs/model.md §16)"),
     ("F", "c0", "total vertical force on the top row"),
     ("L", "ax", "period"),
     ("H", "ay", "mean top y - mean bottom y"),

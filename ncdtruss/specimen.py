@@ -6,7 +6,7 @@ Particle in cell (i, j) sits at
 
 so λ = 0 is the ordered lattice and λ = 1 puts each particle anywhere in its cell.
 Particles are numbered row by row, ``p = j * nx + i``. Row j = 0 is the bottom edge
-(u_y = 0), row j = ny − 1 the top edge (loaded); both are chosen at t = 0 (MODEL §1).
+(u_y = 0), row j = ny − 1 the top edge (loaded); both are chosen at t = 0 (docs/model.md §2).
 The specimen is periodic in x with initial period ``L0 = nx * ax``.
 """
 from __future__ import annotations
@@ -98,7 +98,7 @@ def from_network(network, ax: float = 1.0, ay: float = 1.0, min_distance: float 
 
 def generate(nx: int, ny: int, disorder: float, seed=0, ax: float = 1.0, ay: float = 1.0,
              min_distance: float = 0.0) -> Specimen:
-    """Generate a specimen (MODEL §1).
+    """Generate a specimen (docs/model.md §2).
 
     ``seed`` is an int, a ``numpy.random.SeedSequence`` or a ``Generator``; the draws
     are ξ for all cells, then η, in particle order.

@@ -1,5 +1,5 @@
 """The plain numpy/scipy baseline (benchmarks/baseline_scipy.py) against ncdtruss and
-against the analytic lambda = 0 moduli (MODEL section 7).
+against the analytic lambda = 0 moduli (docs/model.md §18).
 
 The baseline is an independent implementation of the same model and rules (it imports
 nothing of the model from ncdtruss), so agreement to 1e-8 on a run with dozens of

@@ -43,7 +43,7 @@ def test_lambda0_lattice_bond_count():
     sp = generate(10, 10, 0.0, seed=0)
     b = initial_bonds(sp.positions, sp.period0, interaction_radius(1.1, 1, 1))
     # nx*ny horizontal, nx*(ny-1) vertical, 2 nx (ny-1) diagonal; the seam carries
-    # ny horizontal and 2 (ny-1) diagonal bonds (MODEL section 7)
+    # ny horizontal and 2 (ny-1) diagonal bonds (docs/model.md §18)
     assert len(b) == 100 + 90 + 180
     assert (b.shift != 0).sum() == 10 + 18
 

@@ -44,7 +44,7 @@ def test_results_page_has_the_claims_and_the_numbers(quick):
     for f in FIGS:
         assert f"]({f})" in text
     mod = read_table(os.path.join(out, "fig7.csv"))
-    # lambda = 0 is the ordered lattice: MODEL 7's closed form, whatever the seed
+    # lambda = 0 is the ordered lattice: the closed form of docs/model.md §18, whatever the seed
     assert mod["E22_mean"][0] == pytest.approx(1.43211, abs=1e-5)
     assert mod["nu_mean"][0] == pytest.approx(0.38890, abs=1e-5)
     assert f"{mod['E22_mean'][5]:.4f}" in text  # the page shows the table's numbers

@@ -42,7 +42,7 @@ def test_dissipation_never_negative_across_events():
     assert (dW - dU).min() > -1e-9
     events = np.diff(res["detachments"]) > 0
     assert (dW - dU)[events].min() > 0              # a detachment dissipates
-    # D exceeds the energy released by the detached bonds themselves (MODEL section 6)
+    # D exceeds the energy released by the detached bonds themselves (docs/model.md §14)
     assert res["D"][-1] >= res["E_det"][-1] > 0
     assert res.summary["plastic_energy"] == pytest.approx(res["W"][-1] - res["U"][-1])
 
@@ -85,7 +85,7 @@ def test_default_run_matches_the_papers_description():
     s = res.summary
     assert s["outcome"] == "completed"
     first = int(np.argmax(res["detachments"] > 0))
-    # first detachment near |sigma| = 2 S c0/ax (MODEL section 5)
+    # first detachment near |sigma| = 2 S c0/ax (docs/model.md §8)
     assert 0.3 * 0.01 < abs(res["sigma22"][first]) < 3 * 0.01
     assert s["attachments"] > 0 and s["detachments"] > 0
     assert s["residual_eps22"] < -1e-3 and s["residual_eps11"] > 1e-3

@@ -13,7 +13,7 @@ from ncdtruss.specimen import Specimen
 
 
 def lattice_moduli(ny):
-    """MODEL section 7: nu = (ny-1)/((sqrt2+1) ny - 1), E22 = 1 + (1-nu)/sqrt2 (c0 = ax = 1)."""
+    """docs/model.md §18: nu = (ny-1)/((sqrt2+1) ny - 1), E22 = 1 + (1-nu)/sqrt2 (c0 = ax = 1)."""
     nu = (ny - 1) / ((math.sqrt(2) + 1) * ny - 1)
     return 1 + (1 - nu) / math.sqrt(2), nu
 

@@ -1,4 +1,4 @@
-"""Ensemble statistics (MODEL §6): means and spread along the shared load history,
+"""Ensemble statistics (docs/model.md §15): means and spread along the shared load history,
 per-specimen results, outcome counts and the paper's linear correlations.
 
 Tables (``aggregate/`` of an ensemble directory, one CSV each):

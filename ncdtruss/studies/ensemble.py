@@ -1,4 +1,4 @@
-"""Ensembles of independent specimens (paper section 4; MODEL §1, §6).
+"""Ensembles of independent specimens (paper section 4; docs/model.md §2, §15).
 
 ``run_ensemble`` runs specimens k = 0 … N−1 for each disorder λ. Specimen k of every λ
 draws its positions from the k-th child of ``SeedSequence(seed)`` (the same ξ, η for every

@@ -460,7 +460,11 @@ def _copy_to_docs(out, page):
     atomic_write(os.path.join("docs", "results.md"), text)
 
 
-def run_paper(out, quick=False, jobs=1, petsc_args=(), docs=False, log=print):
+def _say(line):
+    print(line, flush=True)      # one line per step, visible at once through a pipe or a log file
+
+
+def run_paper(out, quick=False, jobs=1, petsc_args=(), docs=False, log=_say):
     """Every step into ``out``, then the page; returns (path of ``results.md``, wall time in s)."""
     from .. import config as config_mod
     from .aggregate import linfit

@@ -1,0 +1,120 @@
+"""Per specimen at the paper's size: ncdtruss's default and each scheme, alone and batched,
+against an independent numpy/scipy implementation's relaxed run (100 increments per branch)
+measured in the same run; the floor per specimen (its Newton iterations at the cost of one
+residual + tangent + LU each), the CLI's start-up, and the error of each scheme against the
+event scheme's converged answer.
+
+    python benchmarks/per_specimen.py [--specimens 8] [--repeats 3] [--csv DIR]
+
+Every time is a median over repeats of a whole set of default specimens (10 x 10, lambda
+0.5, the paper's cycle; specimen k of seed 0), divided by their number."""
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import common as C  # noqa: E402
+import numpy as np  # noqa: E402
+
+SCHEMES = [  # (label, sets, batched)
+    ("event (default), batch of B", [], True),
+    ("event (default), alone", [], False),
+    ("event, scalar path (SNES)", ["solver.engine=snes"], False),
+    ("relaxed, 100 increments", ["scheme.name=relaxed"], False),
+    ("staggered, 100 increments", ["scheme.name=staggered"], False),
+]
+
+
+def cfgs(n, sets):
+    return [C.config(10, f"specimen.index={k}", *sets) for k in range(n)]
+
+
+def ncdtruss_time(n, sets, batched, reps):
+    from ncdtruss import run
+    from ncdtruss.batch import run_batch
+
+    def go():
+        cs = cfgs(n, sets)
+        return run_batch(cs) if batched else [run(c) for c in cs]
+    t, res = C.timed(go, reps)
+    return t / n, res
+
+
+def baseline_time(n, reps):
+    import baseline_scipy as B
+
+    def go():
+        out = []
+        for k in range(n):
+            seed = np.random.SeedSequence(0, spawn_key=(k,))
+            pos = B.generate(10, 10, 0.5, seed)
+            out.append(B.run_relaxed(pos, 10, 10, increments=100))
+        return out
+    t, res = C.timed(go, reps)
+    return t / n, res
+
+
+def floor_per_iteration(reps=200):
+    """Seconds of one residual + tangent + LU factorization and solve of the default specimen."""
+    from ncdtruss.topology import build
+
+    cfg = C.config(10)
+    sp, b = C.specimen(cfg)
+    problem, solver = build(sp, b, sp.positions, sp.period0)
+    q = problem.pack(sp.positions, sp.period0)
+    rhs = np.ones(problem.ndof)
+
+    def one():
+        problem.residual(q, -0.01)
+        return solver.linear_solve(problem.jacobian_values(q, -0.01), rhs, newton_ksp=True)
+    t, _ = C.timed(one, reps)
+    solver.destroy()
+    return t
+
+
+def startup(reps):
+    cmd = C.NCDTRUSS + ["run", "-q", "--overwrite", "--set", "load.increments=1", "--set", "load.targets=[0,-0.001]",
+                        "-o", os.path.join(os.environ.get("TMPDIR", "/tmp"), "ncd_startup")]
+    return C.median([C.run_cmd(cmd)["wall"] for _ in range(reps)])
+
+
+def main():
+    ap = C.parser(__doc__, "2 specimens, 1 repeat")
+    ap.add_argument("--specimens", type=int, default=8, help="default specimens per set (the batch size B)")
+    ap.add_argument("--repeats", type=int, default=3)
+    a = ap.parse_args()
+    n, reps = (2, 1) if a.quick else (a.specimens, a.repeats)
+    C.petsc()
+    with C.Load():
+        base, bres = baseline_time(n, reps)
+    t = C.Table("per_specimen", f"Per default specimen (10 x 10, lambda 0.5, the paper's cycle), median of {reps} "
+                f"set(s) of {n}; baseline: numpy/scipy relaxed, 100 increments, {base * 1e3:.0f} ms",
+                ["configuration", "ms per specimen", "baseline / this", "Newton its", "states",
+                 "floor ms", "resid eps22 err"], [C.load_note()])
+    ref = None
+    rows = []
+    for label, sets, batched in SCHEMES:
+        C.progress("per_specimen", label)
+        with C.Load():
+            sec, res = ncdtruss_time(n, sets, batched, reps)
+        rows.append((label, sec, res))
+        if ref is None:
+            ref = res
+    fl = floor_per_iteration()
+    for label, sec, res in rows:
+        its = np.mean([r.summary["newton_iterations"] for r in res])
+        states = np.mean([r.summary["states"] for r in res])
+        err = C.median([abs(r.summary["residual_eps22"] / q.summary["residual_eps22"] - 1)
+                        for r, q in zip(res, ref) if r.outcome == q.outcome == "completed"])
+        t.add(label, [sec, base / sec, its, states, its * fl, err], [C.fmt_ms, ".1f", ".0f", ".0f",
+                                                                     C.fmt_ms, ".1e"])
+    its_b = np.mean([r["summary"]["newton_iterations"] for r in bres])
+    t.add("numpy/scipy baseline, relaxed 100", [base, 1.0, its_b, np.nan, np.nan, np.nan],
+          [C.fmt_ms, ".1f", ".0f", "", "", ""])
+    t.notes.append(f"floor per Newton iteration (residual + tangent + PETSc LU of one specimen): {fl * 1e3:.3f} ms")
+    t.notes.append(f"ncdtruss run of one elastic increment (start-up included), median of {reps} : "
+                   f"{startup(max(reps, 3)):.2f} s")
+    C.write_tables([t], a.csv)
+
+
+if __name__ == "__main__":
+    main()
