@@ -78,7 +78,7 @@ def test_staggered_converges_only_at_many_increments():
 
 
 def test_newton_tolerance_moves_the_answer_by_less_than_the_tolerance():
-    from ncdtruss._petsc import get_petsc
+    from ncdtruss import init_petsc as get_petsc
 
     opts = get_petsc().Options()
 

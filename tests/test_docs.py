@@ -34,9 +34,9 @@ def _defaults_table():
 
 def _config_keys():
     cfg = config_mod.Config()
-    for sec, cls in config_mod._section_classes().items():
-        for f in dataclasses.fields(cls):
-            yield f"{sec}.{f.name}", getattr(getattr(cfg, sec), f.name)
+    for sec in dataclasses.fields(cfg):
+        for f in dataclasses.fields(getattr(cfg, sec.name)):
+            yield f"{sec.name}.{f.name}", getattr(getattr(cfg, sec.name), f.name)
 
 
 def _same(doc, value):

@@ -126,14 +126,14 @@ import os, signal, sys
 import ncdtruss.studies.ensemble as ens
 
 K, done = int(sys.argv[1]), []
-write = ens._write_specimen
+write = ens.write_specimen
 def write_and_count(*a, **kw):
     s = write(*a, **kw)
     done.append(s)
     if len(done) == K:
         os.kill(os.getpid(), signal.SIGKILL)
     return s
-ens._write_specimen = write_and_count
+ens.write_specimen = write_and_count
 from ncdtruss.cli import main
 sys.exit(main(sys.argv[2:]))
 """

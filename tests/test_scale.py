@@ -88,7 +88,7 @@ def test_gamg_run_equals_the_lu_run():
 
 
 def test_failed_krylov_solve_falls_back_to_mumps():
-    from ncdtruss._petsc import get_petsc
+    from ncdtruss import init_petsc as get_petsc
 
     opts = get_petsc().Options()
     opts["ncd_ksp_max_it"] = 1  # GAMG cannot converge in one iteration: every Newton solve fails

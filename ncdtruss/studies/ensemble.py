@@ -68,7 +68,7 @@ def run_specimen(base_dict: dict, lam: float, k: int, root: str, keep_records: b
         raise
     except Exception as e:  # noqa: BLE001 - recorded, the ensemble goes on
         res = {"outcome": FAILED, "reason": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc(limit=5)}
-    return _write_specimen(root, lam, k, base_dict, res, time.perf_counter() - t0, keep_records)
+    return write_specimen(root, lam, k, base_dict, res, time.perf_counter() - t0, keep_records)
 
 
 # specimens advanced together by the batch engine (ncdtruss.batch): large enough to share
@@ -96,10 +96,10 @@ def run_specimens(base_dict: dict, tasks, root: str, keep_records: bool = True) 
     if any(r.outcome == INTERRUPTED for r in results):
         raise KeyboardInterrupt
     wall = (time.perf_counter() - t0) / len(tasks)
-    return [_write_specimen(root, lam, k, base_dict, r, wall, keep_records) for (lam, k), r in zip(tasks, results)]
+    return [write_specimen(root, lam, k, base_dict, r, wall, keep_records) for (lam, k), r in zip(tasks, results)]
 
 
-def _write_specimen(root, lam, k, base_dict, res, wall, keep_records) -> dict:
+def write_specimen(root, lam, k, base_dict, res, wall, keep_records) -> dict:
     """Write a specimen's records (if kept) and its summary last; ``res`` a Result or the
     summary of a failure."""
     from ..io.files import atomic_write, records_csv, _jsonable
