@@ -77,11 +77,13 @@ bench-accuracy: setup
 # solver configurations and strong scaling on 1 and 2 ranks; tables in output/bench/
 bench: setup
 	@mkdir -p output/bench
+	$(PY) benchmarks/per_specimen.py --csv output/bench
 	$(PY) benchmarks/newton_cost.py --csv output/bench/newton_cost
 	$(PY) benchmarks/throughput.py --csv output/bench/throughput.csv
 	$(PY) benchmarks/scaling.py --csv output/bench/scaling
 
 bench-quick: setup
+	$(PY) benchmarks/per_specimen.py --quick
 	$(PY) benchmarks/newton_cost.py --quick
 	$(PY) benchmarks/throughput.py --quick
 	$(PY) benchmarks/scaling.py --quick

@@ -71,10 +71,36 @@ def floor_per_iteration(reps=200):
     return t
 
 
+def _drop_package_bytecode():
+    import glob
+    import shutil
+    import ncdtruss
+    for d in glob.glob(os.path.join(os.path.dirname(ncdtruss.__file__), "**", "__pycache__"), recursive=True):
+        shutil.rmtree(d, ignore_errors=True)
+
+
 def startup(reps):
+    """Median wall time of ``ncdtruss run`` of one elastic increment: with the package's
+    bytecode cache (a normal install; one warm-up run writes it) and without it
+    (PYTHONDONTWRITEBYTECODE=1, as in some sandboxes: the package is compiled at every start)."""
     cmd = C.NCDTRUSS + ["run", "-q", "--overwrite", "--set", "load.increments=1", "--set", "load.targets=[0,-0.001]",
                         "-o", os.path.join(os.environ.get("TMPDIR", "/tmp"), "ncd_startup")]
-    return C.median([C.run_cmd(cmd)["wall"] for _ in range(reps)])
+    saved = os.environ.get("PYTHONDONTWRITEBYTECODE")
+    out = {}
+    try:
+        _drop_package_bytecode()
+        os.environ["PYTHONDONTWRITEBYTECODE"] = "1"
+        without = C.median([C.run_cmd(cmd)["wall"] for _ in range(reps)])
+        os.environ.pop("PYTHONDONTWRITEBYTECODE")
+        C.run_cmd(cmd)
+        out["with the package's .pyc cache"] = C.median([C.run_cmd(cmd)["wall"] for _ in range(reps)])
+        out["without (PYTHONDONTWRITEBYTECODE=1)"] = without
+    finally:
+        os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+        if saved is not None:
+            os.environ["PYTHONDONTWRITEBYTECODE"] = saved
+            _drop_package_bytecode()
+    return out
 
 
 def main():
@@ -111,8 +137,9 @@ def main():
     t.add("numpy/scipy baseline, relaxed 100", [base, 1.0, its_b, np.nan, np.nan, np.nan],
           [C.fmt_ms, ".1f", ".0f", "", "", ""])
     t.notes.append(f"floor per Newton iteration (residual + tangent + PETSc LU of one specimen): {fl * 1e3:.3f} ms")
-    t.notes.append(f"ncdtruss run of one elastic increment (start-up included), median of {reps} : "
-                   f"{startup(max(reps, 3)):.2f} s")
+    su = startup(max(reps, 5))
+    t.notes.append("ncdtruss run of one elastic increment (start-up included), median: "
+                   + ", ".join(f"{v:.2f} s {k}" for k, v in su.items()))
     C.write_tables([t], a.csv)
 
 
