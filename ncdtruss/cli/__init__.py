@@ -49,7 +49,9 @@ def split_petsc_args(argv):
 
 
 def build_parser():
-    p = argparse.ArgumentParser(prog="ncdtruss", description="NCD plasticity of disordered bond networks on PETSc.")
+    p = argparse.ArgumentParser(prog="ncdtruss", description="NCD plasticity of disordered bond networks on PETSc.",
+                                epilog="The model, its defaults and outcomes: docs/model.md in the repository; "
+                                       "`ncdtruss COMMAND --help` for each command.")
     p.add_argument("--version", action="store_true", help="print versions (ncdtruss, PETSc) and exit")
     sub = p.add_subparsers(dest="command")
     for name in COMMANDS:
