@@ -82,6 +82,7 @@ class Run:
         else:
             self.initial_bonds = initial_bonds(sp.positions, sp.period0, self.radius)
         self.verlet = VerletList(self.radius)   # the attach test's candidate pairs
+        self._rows_y = (2 * np.asarray(sp.top) + 1, 2 * np.asarray(sp.bottom) + 1)  # flat indices of their y
         self.h0 = self.height(sp.positions)
         self.vfe = normalization(cfg.specimen.connectivity, sp.ax, sp.ay, self.c0)
         scale = self.vfe if cfg.load.stress_units == "normalized" else 1.0
@@ -97,8 +98,9 @@ class Run:
 
     def height(self, x) -> float:
         """H = mean top y − mean bottom y of positions ``x`` (n, 2)."""
-        sp = self.specimen
-        return float(x[sp.top, 1].sum() / len(sp.top) - x[sp.bottom, 1].sum() / len(sp.bottom))
+        xf = np.asarray(x).reshape(-1)
+        top, bottom = self._rows_y
+        return float(xf.take(top).sum() / len(top) - xf.take(bottom).sum() / len(bottom))
 
     def _solver_keywords(self) -> dict:
         return dict(linear=self.cfg.solver.linear, direct_max_dofs=self.cfg.solver.direct_max_dofs, comm=self.comm)

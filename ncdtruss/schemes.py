@@ -163,6 +163,23 @@ def advance_event(run, st, start, target, branch, increment, ends, elastic=False
             return
 
 
+def root_fraction(g_lo, g_hi, width, tol) -> float:
+    """Where in a bracket of ``width`` (g_lo <= 0 < g_hi at its ends) to try next, as a
+    fraction from the left end: the secant's root, kept 2% inside both ends."""
+    t = g_lo / (g_lo - g_hi) if g_hi != g_lo else 0.5
+    return min(max(t, 0.02), 0.98)
+
+
+def illinois_update(lo, hi, g_lo, g_hi, side, trial, g):
+    """The bracket after a trial: ``trial`` (any state) with event value g replaces the
+    end on its side of the root; an end kept twice in a row has its g halved (Illinois),
+    so that the secant does not stall on one side. ``side``: +1 if the last trial replaced
+    the right end, −1 the left, 0 at the start. Returns (lo, hi, g_lo, g_hi, side)."""
+    if g > 0.0:
+        return lo, trial, (0.5 * g_lo if side == 1 else g_lo), g, 1
+    return trial, hi, g, (0.5 * g_hi if side == -1 else g_hi), -1
+
+
 def bracket_event(run, st, lo, hi, g_lo, g_hi, cand, tol) -> float:
     """Shrink the bracket [lo, hi] ((x, L, load) with g_lo <= 0 < g_hi) to width <= tol;
     leave ``st`` in the equilibrium at the right end (the event just happened) and
@@ -174,8 +191,7 @@ def bracket_event(run, st, lo, hi, g_lo, g_hi, cand, tol) -> float:
         if hi[0] is None:  # the right end has no equilibrium: bisect from the left end
             t = 0.5
         else:  # Illinois: secant on the two ends, halving the weight of an end kept twice
-            t = g_lo / (g_lo - g_hi) if g_hi != g_lo else 0.5
-            t = min(max(t, 0.02), 0.98)
+            t = root_fraction(g_lo, g_hi, abs(hi[2] - lo[2]), tol)
         lam = lo[2] + t * (hi[2] - lo[2])
         near = lo if (t < 0.5 or hi[0] is None) else hi
         st.x, st.period = near[0].copy(), near[1]
@@ -185,17 +201,7 @@ def bracket_event(run, st, lo, hi, g_lo, g_hi, cand, tol) -> float:
             side = 0
             continue
         g = event_value(run, st, cand)
-        state = (st.x.copy(), st.period, lam)
-        if g > 0.0:
-            hi, g_hi = state, g
-            if side == 1:
-                g_lo *= 0.5
-            side = 1
-        else:
-            lo, g_lo = state, g
-            if side == -1 and hi[0] is not None:
-                g_hi *= 0.5
-            side = -1
+        lo, hi, g_lo, g_hi, side = illinois_update(lo, hi, g_lo, g_hi, side, (st.x.copy(), st.period, lam), g)
     if hi[0] is None:  # the right end has no state: solve there from the left end
         st.x, st.period = lo[0].copy(), lo[1]
         if not solve_at(run, st, hi[2]):

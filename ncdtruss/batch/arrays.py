@@ -33,7 +33,6 @@ class BatchArrays:
         self.pi = cat([ln.pairs.i + self.po[k] for k, ln in enumerate(lanes)])
         self.pj = cat([ln.pairs.j + self.po[k] for k, ln in enumerate(lanes)])
         self.ps = cat([ln.pairs.s for ln in lanes]).astype(float)
-        self.radius = cat([np.full(len(ln.pairs), ln.radius) for ln in lanes])
         self.c0 = np.array([ln.c0 for ln in lanes])
         edof = [ln.solver.edof + np.where(ln.solver.edof >= 0, self.do[k], 0) for k, ln in enumerate(lanes)]
         e = cat(edof) if edof else np.zeros((0, 5), np.int64)
@@ -53,7 +52,17 @@ class BatchArrays:
         self.ntop = np.array([len(ln.specimen.top) for ln in lanes], float)
         self.nonempty = np.flatnonzero(np.diff(self.pa) > 0)
         self.detach_strain = np.array([ln.run.detach_strain for ln in lanes])
+        # per pair: c0, S and R of its lane (one number when all lanes share it)
+        self.pair_c0 = self._per_pair(self.c0)
+        self.pair_S = self._per_pair(self.detach_strain)
+        self.pair_R = self._per_pair(np.array([ln.radius for ln in lanes]))
         self._share(lanes)
+
+    def _per_pair(self, values):
+        """``values`` (B,) of the lanes as a value per pair (P,), or the one value they share."""
+        if len(values) and (values == values[0]).all():
+            return values[0]
+        return values.take(self.pair_lane)
 
     def _share(self, lanes):
         """The lanes' state arrays become views into concatenated ones (their pair flags and
@@ -75,6 +84,28 @@ class BatchArrays:
                 at += len(p)
         self.base_period = np.array([ln.solver_base_period for ln in lanes])
         self.sigma = np.array([ln.sigma for ln in lanes])
+        # each lane's Newton iteration (the lanes' own copies are kept while they are out
+        # of an epoch: see Engine._epoch)
+        self.its = np.array([ln.its for ln in lanes], np.int64)
+        self.r0 = np.array([ln.r0 for ln in lanes], float)
+        self.rprev = np.array([ln.rprev for ln in lanes], float)
+        self.small = np.array([ln.small_step for ln in lanes], bool)
+        self.atol = np.array([ln.atol for ln in lanes], float)
+        self.floor = np.array([ln.floor for ln in lanes], float)
+        # right-hand sides and solutions of every lane's linear solve, bound to its PETSc vectors
+        self.rhs = np.zeros(self.nq)
+        self.sol = np.zeros(self.nq)
+        for k, ln in enumerate(lanes):
+            ln.solver.bind(self.rhs[self.do[k]:self.do[k + 1]], self.sol[self.do[k]:self.do[k + 1]])
+        self.dof_lane = np.repeat(np.arange(len(lanes)), np.diff(self.do))
+        self.dof_nonempty = np.flatnonzero(np.diff(self.do) > 0)
+
+    def save_lanes(self):
+        """Copy each lane's Newton counters back to it (before the batch is rebuilt)."""
+        for k, ln in enumerate(self.lanes):
+            if ln.epoch is self:
+                ln.its, ln.r0, ln.rprev = int(self.its[k]), float(self.r0[k]), float(self.rprev[k])
+                ln.small_step = bool(self.small[k])
 
     # -- state -------------------------------------------------------------------------
     def positions(self, q, base_x, base_period):
@@ -87,7 +118,8 @@ class BatchArrays:
 
     def geometry(self, x, period):
         """Lengths d (P,) and unit vector components nx, ny (P,) of every pair."""
-        return geometry_components(x, period.take(self.pair_lane), self.pi, self.pj, self.ps)
+        per_pair = period[0] if len(self.lanes) == 1 else period.take(self.pair_lane)
+        return geometry_components(x, per_pair, self.pi, self.pj, self.ps)
 
     def lane_max(self, values):
         """The largest of ``values`` (P,) over each lane's pairs (−inf for a lane without)."""
@@ -96,19 +128,19 @@ class BatchArrays:
             out[self.nonempty] = np.maximum.reduceat(values, self.pa[self.nonempty])
         return out
 
-    def lane_sum(self, values, offsets):
-        out = np.zeros(len(offsets) - 1)
-        ne = np.flatnonzero(np.diff(offsets) > 0)
-        if len(values) and len(ne):
-            out[ne] = np.add.reduceat(values, offsets[ne])
+    def dof_sum(self, values):
+        """The sum of ``values`` (nq,) over each lane's unknowns (0 for a lane without)."""
+        out = np.zeros(len(self.lanes))
+        if len(self.dof_nonempty):
+            out[self.dof_nonempty] = np.add.reduceat(values, self.do[self.dof_nonempty])
         return out
 
-    def event_values(self, d, d0, solve, bond, blocked, detach_strain):
+    def event_values(self, d, d0, solve, bond, blocked):
         """Every lane's event value (B,): max over its bonds in the solve of strain − S and
         over its non-bonded, not blocked pairs of (R − d)/R (:func:`~ncdtruss.batch.rules.event_values`)."""
         with event("events"):
-            e = np.where(solve, (d - d0) / d0 - detach_strain[self.pair_lane],
-                         np.where(~bond & ~blocked, (self.radius - d) / self.radius, -np.inf))
+            e = np.where(solve, (d - d0) / d0 - self.pair_S,
+                         np.where(~bond & ~blocked, (self.pair_R - d) / self.pair_R, -np.inf))
             return self.lane_max(e)
 
     # -- kernels --------------------------------------------------------------------------
@@ -116,8 +148,7 @@ class BatchArrays:
         """R (nq,) of every lane: the internal forces of the bonds in the solve (``solve``
         mask over pairs) minus the dead load σ L / n_top on the top rows (stress lanes)."""
         with event("kernels"):
-            f = self.c0.take(self.pair_lane) * (d - d0) / d0
-            f[~solve] = 0.0
+            f = np.where(solve, self.pair_c0 * (d - d0) / d0, 0.0)
             fx, fy = f * nx, f * ny
             w = np.concatenate([-fx, -fy, fx, fy, self.ps * fx])
             R = np.bincount(self.dofs5, weights=w, minlength=self.nq + 1)[: self.nq]
@@ -133,11 +164,11 @@ class BatchArrays:
         with event("kernels"):
             pp = self.pa[lane] + solver.pp
             on = solve[pp]
-            dd, dd0 = d[pp], d0[pp]
+            b = pp[on]                     # the bonds in the solve: the others add zeros
+            dd, dd0 = d[b], d0[b]
             c0 = self.c0[lane]
-            f = np.where(on, c0 * (dd - dd0) / dd0, 0.0)
-            ke = element_tangents(np.column_stack([nx[pp], ny[pp]]), dd, dd0, f, self.ps[pp], c0)
-            ke[~on] = 0.0
+            ke = np.zeros((len(pp), 5, 5))
+            ke[on] = element_tangents(np.column_stack([nx[b], ny[b]]), dd, dd0, c0 * (dd - dd0) / dd0, self.ps[b], c0)
         with event("assembly"):
             extra = None
             if len(solver.pattern.extra_slot):

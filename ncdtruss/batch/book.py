@@ -89,10 +89,14 @@ class LaneBook:
         if not len(det):
             return False
         solve = self.solve_after_update()
-        i, j, nx, ny = p.i[solve], p.j[solve], self.nx[solve], self.ny[solve]
-        w = self.c0 / p.d0[solve]
-        ok, _ = rigid(self.specimen.n, i, j, w * nx * nx, w * nx * ny, w * ny * ny, self.fix_y)
+        i, j = p.i[solve], p.j[solve]
         ends = np.unique(np.concatenate([p.i[det], p.j[det]]))
+        at_end = np.zeros(self.specimen.n, bool)
+        at_end[ends] = True
+        near = np.flatnonzero(solve)[at_end[i] | at_end[j]]      # the bonds that hold the ends
+        w = self.c0 / p.d0[near]
+        nx, ny = self.nx[near], self.ny[near]
+        ok, _ = rigid(self.specimen.n, p.i[near], p.j[near], w * nx * nx, w * nx * ny, w * ny * ny, self.fix_y)
         if ok[ends].all() and (self._still_joined(p.i[det], p.j[det], i, j) or self._grounded(i, j, act)):
             return False
         dm = build_dofmap(self.specimen, self.st.x, self.st.period, p.bonds(), c0=self.c0, control=self.control.name)
@@ -102,12 +106,12 @@ class LaneBook:
         """Each detached pair (a, b) still has a common neighbour over the bonds (i, j): the
         graph stays connected (a cheap test that holds in a dense network)."""
         n = self.specimen.n
-        adj = np.sort(np.concatenate([i * n + j, j * n + i]))          # both directions, by row
         for p, q in zip(a, b):
-            nb = adj[np.searchsorted(adj, p * n):np.searchsorted(adj, (p + 1) * n)] % n
-            want = nb * n + q
-            at = np.minimum(np.searchsorted(adj, want), len(adj) - 1)
-            if not (adj[at] == want).any():
+            seen = np.zeros(n, np.int8)              # 1: a neighbour of p, 2: of q, 3: of both
+            for end, bit in ((p, 1), (q, 2)):
+                seen[j[i == end]] |= bit
+                seen[i[j == end]] |= bit
+            if not (seen == 3).any():
                 return False
         return True
 

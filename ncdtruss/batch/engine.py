@@ -55,8 +55,10 @@ class Engine:
             lane.qi[:] = q0                    # in the batch's arrays
         lane.its, lane.r0, lane.rprev, lane.small_step = 0, np.inf, np.inf, False
         lane.sigma = lane.control.sigma(load)
-        if self.arrays is not None and getattr(lane, "epoch", None) is self.arrays:
-            self.arrays.sigma[lane.slot] = lane.sigma
+        A = self.arrays
+        if A is not None and getattr(lane, "epoch", None) is A:
+            k = lane.slot
+            A.sigma[k], A.its[k], A.r0[k], A.rprev[k], A.small[k] = lane.sigma, 0, np.inf, np.inf, False
 
     def progress(self, lane):
         """(increments done, increments in all) of ``lane``, for its observers."""
@@ -96,6 +98,8 @@ class Engine:
 
     def _epoch(self, live):
         self.dirty = False
+        if self.arrays is not None:
+            self.arrays.save_lanes()
         self.arrays = BatchArrays(live)
         for k, ln in enumerate(live):
             ln.slot, ln.epoch = k, self.arrays
@@ -108,55 +112,62 @@ class Engine:
         with event("kernels"):
             d, nx, ny = A.geometry(x, period)
         R = A.residual(d, nx, ny, A.d0, A.solve, period, A.sigma)
-        r = np.sqrt(A.lane_sum(R * R, A.do))
-        g = A.event_values(d, A.d0, A.solve, A.bond, A.blocked, A.detach_strain)
-        its = np.array([ln.its for ln in live])
-        r0 = np.array([ln.r0 if ln.its else r[k] for k, ln in enumerate(live)])
-        small = np.array([ln.small_step for ln in live])
-        atol = np.array([ln.atol for ln in live])
-        conv = (r <= atol) | ((its > 0) & ((r <= SNES_RTOL * r0) | small))
-        bad = ~conv & (~np.isfinite(r) | (its >= SNES_MAX_IT) | ((its > 0) & (r > 1e3 * r0)))
-        cache = (x, period, d, nx, ny, g, R, r)
+        r = np.sqrt(A.dof_sum(R * R))
+        g = A.event_values(d, A.d0, A.solve, A.bond, A.blocked)
+        its = A.its.copy()
+        started = its > 0
+        r0 = np.where(started, A.r0, r)
+        conv = (r <= A.atol) | (started & ((r <= SNES_RTOL * r0) | A.small))
+        bad = ~conv & (~np.isfinite(r) | (its >= SNES_MAX_IT) | (started & (r > 1e3 * r0)))
+        slow = r > CHORD_RATE * A.rprev
+        stepping = np.flatnonzero(~conv & ~bad)
+        cache = (x, period, d, nx, ny, g, r)
         for k in np.flatnonzero(conv | bad):
             lane = live[k]
-            if not lane.done and lane.epoch is A:
-                self._guard(lane, lambda: self._answer(lane, k, bool(conv[k]), cache))
-        rate = np.array([ln.rprev for ln in live])
-        for k in np.flatnonzero(~conv & ~bad):
-            lane = live[k]
-            if lane.done or lane.epoch is not A or lane.its != its[k]:
-                continue  # (answered above: a new request from the same state)
-            lane.r0 = r0[k]
-            self._guard(lane, lambda: self._step(lane, k, r[k], r[k] > CHORD_RATE * rate[k], cache))
+            if not lane.done:
+                self._guard(lane, lambda: self._answer(lane, k, bool(conv[k]), int(its[k]), cache))
+        if len(stepping):
+            self._steps(live, stepping, R, r, r0, slow, cache)
 
-    def _answer(self, lane, k, converged, cache):
-        x, period, d, nx, ny, g, R, r = cache
+    def _answer(self, lane, k, converged, its, cache):
+        x, period, d, nx, ny, g, r = cache
         A = self.arrays
         if not converged:
-            if np.isfinite(r[k]) and r[k] <= lane.floor:
-                return lane.solved(lane.qi, lane.its)   # at the rounding floor: accepted
+            if np.isfinite(r[k]) and r[k] <= A.floor[k]:
+                return lane.solved(lane.qi, its)   # at the rounding floor: accepted
             return self.handover(lane)
         pa, pz = A.pa[k], A.pa[k + 1]
-        lane.solved(lane.qi, lane.its, (x[A.po[k]:A.po[k + 1]], float(period[k]), d[pa:pz], nx[pa:pz], ny[pa:pz],
-                                        float(g[k])))
+        lane.solved(lane.qi, its, (x[A.po[k]:A.po[k + 1]], float(period[k]), d[pa:pz], nx[pa:pz], ny[pa:pz],
+                                   float(g[k])))
 
-    def _step(self, lane, k, r, slow, cache):
-        """One Newton (or chord) step of ``lane``: a new factorization when its bond set
-        changed or the chord's rate is slower than CHORD_RATE."""
-        x, period, d, nx, ny, g, R, _ = cache
+    def _steps(self, live, stepping, R, r, r0, slow, cache):
+        """One Newton (or chord) step of each lane in ``stepping``: a new factorization of
+        a lane whose bond set changed or whose chord's rate is slower than CHORD_RATE, one
+        triangular solve each (into the batch's ``sol``), then the updates of all at once."""
+        x, period, d, nx, ny, g, _ = cache
         A = self.arrays
-        if lane.refresh or slow:
-            with event("assembly"):
-                lane.solver.set_jacobian(A.jacobian(k, lane.solver, d, nx, ny, A.d0, A.solve, lane.sigma))
-            lane.refresh = False
-        with event("batch_solve"):
-            dq = lane.solver.solve(R[A.do[k]:A.do[k + 1]])
-        if dq is None:
-            return self.handover(lane)
-        lane.qi -= dq
-        lane.small_step = float(dq @ dq) <= SNES_STOL ** 2 * float(lane.qi @ lane.qi)
-        lane.its += 1
-        lane.rprev = r
+        A.rhs[:] = R
+        ok = np.zeros(len(live), bool)
+        for k in stepping:
+            lane = live[k]
+            if lane.refresh or slow[k]:
+                with event("assembly"):
+                    lane.solver.set_jacobian(A.jacobian(k, lane.solver, d, nx, ny, A.d0, A.solve, lane.sigma))
+                lane.refresh = False
+            with event("batch_solve"):
+                solved = lane.solver.solve()
+            if solved:
+                ok[k] = True
+            else:
+                self._guard(lane, lambda: self.handover(lane))
+        on = ok[A.dof_lane]
+        A.q[on] -= A.sol[on]
+        dq2 = A.dof_sum(A.sol * A.sol)
+        q2 = A.dof_sum(A.q * A.q)
+        A.small[ok] = (dq2 <= SNES_STOL ** 2 * q2)[ok]
+        A.its[ok] += 1
+        A.rprev[ok] = r[ok]
+        A.r0[ok] = r0[ok]
 
     def _guard(self, lane, fn):
         """Run a step of ``lane``'s scheme; a lane whose run ends is finished there."""

@@ -65,8 +65,10 @@ class PairSet:
 
     def stale(self, x, period) -> bool:
         """The particles moved so far that a pair outside the set could have come within R."""
-        dx = x - self.x_ref
-        moved = float(np.sqrt((dx * dx).sum(axis=1).max())) if len(dx) else 0.0
+        if not len(x):
+            return abs(period - self.period_ref) >= self.skin
+        dx = (x - self.x_ref).reshape(-1)
+        moved = np.sqrt(np.max(dx[0::2] * dx[0::2] + dx[1::2] * dx[1::2]))
         return 2.0 * moved + abs(period - self.period_ref) >= self.skin
 
 
@@ -106,12 +108,10 @@ class LaneSolver:
         self.indptr = p.indptr.astype(it)
         self.indices = p.cols.astype(it)
         self.data = np.zeros(p.nnz)
-        self.rhs = np.zeros(self.ndof)
-        self.sol = np.zeros(self.ndof)
         self.mat = PETSc.Mat().createAIJWithArrays((self.ndof, self.ndof), csr=(self.indptr, self.indices, self.data),
                                                    comm=PETSc.COMM_SELF)
-        self.b = PETSc.Vec().createWithArray(self.rhs, comm=PETSc.COMM_SELF)
-        self.x = PETSc.Vec().createWithArray(self.sol, comm=PETSc.COMM_SELF)
+        self.b = self.x = None
+        self.bind(np.zeros(self.ndof), np.zeros(self.ndof))
         ksp = PETSc.KSP().create(comm=PETSc.COMM_SELF)
         ksp.setOptionsPrefix("ncd_batch_")
         ksp.setOperators(self.mat)
@@ -122,7 +122,19 @@ class LaneSolver:
         pc.setFactorShift(PETSc.Mat.FactorShiftType.NONZERO)
         ksp.setFromOptions()
         self.ksp, self.pc = ksp, pc
+        self.error = PETSc.Error
         self.factored = False
+
+    def bind(self, rhs, sol):
+        """Solve from ``rhs`` into ``sol`` (ndof,) from now on: PETSc vectors on these
+        arrays (views into the batch's arrays, so that no solve copies)."""
+        PETSc = get_petsc()
+        for v in (self.b, self.x):
+            if v is not None:
+                v.destroy()
+        self.rhs, self.sol = rhs, sol
+        self.b = PETSc.Vec().createWithArray(rhs, comm=PETSc.COMM_SELF)
+        self.x = PETSc.Vec().createWithArray(sol, comm=PETSc.COMM_SELF)
 
     def set_jacobian(self, data):
         """New matrix values (CSR ``data`` of the pattern): the next solve refactors."""
@@ -131,18 +143,15 @@ class LaneSolver:
         self.pc.setReusePreconditioner(False)
         self.factored = True
 
-    def solve(self, rhs):
-        """dq = A⁻¹ rhs with the latest factorization (None on a PETSc error)."""
-        PETSc = get_petsc()
-        self.rhs[:] = rhs
+    def solve(self) -> bool:
+        """sol = A⁻¹ rhs with the latest factorization (the bound arrays); False on a
+        PETSc error or a failed solve."""
         try:
             self.ksp.solve(self.b, self.x)
-        except PETSc.Error:
-            return None
+        except self.error:
+            return False
         self.pc.setReusePreconditioner(True)
-        if self.ksp.getConvergedReason() < 0:
-            return None
-        return self.sol
+        return self.ksp.getConvergedReason() >= 0
 
     def destroy(self):
         for o in (self.ksp, self.b, self.x, self.mat):

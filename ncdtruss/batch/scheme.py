@@ -17,6 +17,7 @@ from ..outcomes import COMPLETED, SOLVER_FAILURE
 from ..state import RunEnded
 from ..element import geometry_components
 from ..problem import newton_tolerances
+from ..schemes import illinois_update, root_fraction
 from .book import LaneBook
 from .lane import LaneSolver, PairSet
 from .rules import event_values
@@ -38,7 +39,8 @@ class Lane(LaneBook):
             self.fix_y[self.specimen.top] = True
         self.pairs = PairSet(self.st.x, self.st.period, self.st.bonds, self.radius, self.specimen.n)
         self.build()
-        self.increments = run.increments()
+        self.increments = list(run.increments())
+        self.at = 0                  # the next of the increments to look at
         self.mode = INIT
         self.load_target = None      # the load of the pending request (None: no request)
         self.done = False
@@ -139,7 +141,9 @@ class Lane(LaneBook):
         self.next_increment()
 
     def next_increment(self):
-        for b, k, start, target, ends in self.increments:
+        while self.at < len(self.increments):
+            b, k, start, target, ends = self.increments[self.at]
+            self.at += 1
             if (b, k) <= self.st.position:
                 continue
             self.b, self.k, self.target, self.ends = b, k, target, ends
@@ -200,31 +204,21 @@ class Lane(LaneBook):
         self.hi, self.side, self.rounds = (self.q.copy(), self.nxt, self.g), 0, 0
         self.root_next()
 
-    # -- the first event's load: Illinois, as schemes.bracket_event ---------------------------
+    # -- the first event's load: schemes.root_fraction and illinois_update, as bracket_event ----
     def root_next(self):
         (q_lo, l_lo, g_lo), (q_hi, l_hi, g_hi) = self.lo, self.hi
         if abs(l_hi - l_lo) <= self.tol or self.rounds >= 200:
             return self.finish_root()
-        t = g_lo / (g_lo - g_hi) if g_hi != g_lo else 0.5
-        t = min(max(t, 0.02), 0.98)
+        t = root_fraction(g_lo, g_hi, abs(l_hi - l_lo), self.tol)
         self.lam = l_lo + t * (l_hi - l_lo)
         self.mode = ROOT
         self.ask(self.lam, q_lo + t * (q_hi - q_lo))   # on the path between the ends
 
     def _after_root(self):
         self.rounds += 1
-        (q_lo, l_lo, g_lo), (q_hi, l_hi, g_hi) = self.lo, self.hi
-        state = (self.q.copy(), self.lam, self.g)
-        if self.g > 0.0:
-            self.hi = state
-            if self.side == 1:
-                self.lo = (q_lo, l_lo, 0.5 * g_lo)
-            self.side = 1
-        else:
-            self.lo = state
-            if self.side == -1:
-                self.hi = (q_hi, l_hi, 0.5 * g_hi)
-            self.side = -1
+        lo, hi, g_lo, g_hi, self.side = illinois_update(self.lo[:2], self.hi[:2], self.lo[2], self.hi[2], self.side,
+                                                        (self.q.copy(), self.lam), self.g)
+        self.lo, self.hi = lo + (g_lo,), hi + (g_hi,)
         self.root_next()
 
     def finish_root(self):
