@@ -97,3 +97,40 @@ def test_newton_tolerance_moves_the_answer_by_less_than_the_tolerance():
         assert d < rtol, (rtol, d)
         moved.append(d)
     assert moved[0] > moved[-1]
+
+
+def _close_bracket(g, lo, hi, tol):
+    """The event scheme's root iteration (schemes.root_fraction + illinois_update) on a
+    scalar function g of the load: (lo, hi, evaluations)."""
+    from ncdtruss.schemes import illinois_update, root_fraction
+
+    g_lo, g_hi, side, n = g(lo), g(hi), 0, 0
+    while abs(hi - lo) > tol and n < 200:
+        t = root_fraction(g_lo, g_hi, abs(hi - lo), tol)
+        lam = lo + t * (hi - lo)
+        n += 1
+        lo, hi, g_lo, g_hi, side = illinois_update(lo, hi, g_lo, g_hi, side, lam, g(lam))
+    return lo, hi, n
+
+
+@pytest.mark.parametrize("name, g, root, most", [
+    # (most: the evaluations allowed; a fixed 2% margin, the rule before, took 6, 8, 9,
+    # 11, 5 and 10)
+    ("linear", lambda x: x - 0.0123456789, 0.0123456789, 2),
+    # a bond's strain along the path: smooth, curved a little, or strongly
+    ("gentle", lambda x: np.expm1(2 * x) - 0.03, np.log1p(0.03) / 2, 5),
+    ("curved", lambda x: np.expm1(40 * x) - 0.5, np.log1p(0.5) / 40, 9),
+    # the largest of two event functions, the critical bond changing inside the bracket
+    ("kink", lambda x: max(3 * (x - 0.03), 0.2 * (x - 0.02)), 0.02, 8),
+    # a root at the very end of the step, and a function flat on one side
+    ("end", lambda x: x - 0.05 * (1 - 1e-10), 0.05 * (1 - 1e-10), 2),
+    ("flat", lambda x: (x - 0.01) ** 3 + 1e-3 * (x - 0.01), 0.01, 8),
+])
+def test_event_load_bracket_closes_around_the_root_in_few_evaluations(name, g, root, most):
+    # a step of 0.05 of the branch and the default tolerance, 1e-9 of it
+    lo, hi, n = _close_bracket(g, 0.0, 0.05, 1e-9)
+    assert abs(hi - lo) <= 1e-9
+    assert g(lo) <= 0.0 < g(hi) and lo <= root <= hi, name
+    # the secant's estimate is kept tol/2 inside the ends: once it is accurate the next
+    # trial lands across the root and the bracket closes
+    assert n <= most, (name, n)
