@@ -96,7 +96,12 @@ class Pattern:
 
     def values(self, ke: np.ndarray, extra_values=None, diag_shift=0.0) -> np.ndarray:
         """CSR value array from element tangents ``ke`` (b, 5, 5)."""
-        data = np.bincount(self.slot, weights=ke.reshape(-1)[self.valid], minlength=self.nnz)
+        return self.assemble(ke.reshape(-1)[self.valid], extra_values, diag_shift)
+
+    def assemble(self, weights, extra_values=None, diag_shift=0.0) -> np.ndarray:
+        """CSR value array from the values of the element entries that land in the
+        matrix (``weights``, one per entry of ``valid``, in its order)."""
+        data = np.bincount(self.slot, weights=weights, minlength=self.nnz)
         if extra_values is not None and len(self.extra_slot):
             data += np.bincount(self.extra_slot, weights=extra_values, minlength=self.nnz)
         if diag_shift:

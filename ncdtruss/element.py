@@ -81,6 +81,24 @@ def bond_stiffness(n, d, d0, f, c0=1.0):
     return km + kg
 
 
+def stiffness_components(nx, ny, d, d0, f, c0=1.0):
+    """(kxx, kxy, kyy), each (b,): the three distinct entries of :func:`bond_stiffness`,
+    computed in the same floating-point order."""
+    a, g = c0 / d0, f / d
+    xx, xy, yy = nx * nx, nx * ny, ny * ny
+    return a * xx + g * (1.0 - xx), a * xy + g * (0.0 - xy), a * yy + g * (1.0 - yy)
+
+
+# Each of the 25 entries of an element tangent (row-major on x_I, y_I, x_J, y_J, L) as
+# sign * k[component] * shift**power, k = (kxx, kxy, kyy) (see element_tangents)
+_R, _C = np.divmod(np.arange(25), 5)
+_A, _B = _R % 2, _C % 2
+TANGENT_COMPONENT = np.where((_R < 4) & (_C < 4), _A + _B, np.where(_R == 4, np.where(_C == 4, 0, _B), _A))
+TANGENT_POWER = (_R == 4).astype(int) + (_C == 4)
+TANGENT_SIGN = np.where((_R == 4) & (_C == 4), 1, np.where((_R < 2) == (_C < 2), 1, -1))
+del _R, _C, _A, _B
+
+
 def element_tangents(n, d, d0, f, shift, c0=1.0):
     """Element tangents on (x_I, y_I, x_J, y_J, L), shape (b, 5, 5), = Bᵀ K2 B."""
     k2 = bond_stiffness(n, d, d0, f, c0)

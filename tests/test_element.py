@@ -82,3 +82,20 @@ def test_assembled_jacobian_central_differences(disordered, rng, control):
             assert np.allclose(J, J.T, atol=1e-12)
     finally:
         solver.destroy()
+
+
+def test_tangent_entries_from_three_stiffness_components_equal_element_tangents():
+    # the batch engine assembles each entry as sign * k[component] * shift**power
+    from ncdtruss.element import TANGENT_COMPONENT, TANGENT_POWER, TANGENT_SIGN, stiffness_components
+
+    rng = np.random.default_rng(3)
+    b = 64
+    ang = rng.uniform(0, 2 * np.pi, b)
+    n = np.column_stack([np.cos(ang), np.sin(ang)])
+    d, d0 = rng.uniform(0.8, 1.2, b), rng.uniform(0.8, 1.2, b)
+    f, s = rng.normal(size=b), rng.integers(-1, 2, b)
+    k = np.column_stack(stiffness_components(n[:, 0], n[:, 1], d, d0, f, 1.7))
+    sf = s.astype(float)[:, None]
+    coef = TANGENT_SIGN * np.where(TANGENT_POWER == 0, 1.0, np.where(TANGENT_POWER == 1, sf, sf * sf))
+    ke = element_tangents(n, d, d0, f, s, 1.7)
+    assert np.array_equal((k[:, TANGENT_COMPONENT] * coef).reshape(b, 5, 5), ke)   # bit for bit

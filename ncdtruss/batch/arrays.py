@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._petsc import event
-from ..element import element_tangents, geometry_components
+from ..element import geometry_components, stiffness_components
 
 
 def _offsets(sizes):
@@ -99,6 +99,11 @@ class BatchArrays:
             ln.solver.bind(self.rhs[self.do[k]:self.do[k + 1]], self.sol[self.do[k]:self.do[k + 1]])
         self.dof_lane = np.repeat(np.arange(len(lanes)), np.diff(self.do))
         self.dof_nonempty = np.flatnonzero(np.diff(self.do) > 0)
+        # where each lane's pair set was made (PairSet.stale)
+        self.x_ref = np.concatenate([ln.pairs.x_ref for ln in lanes]) if lanes else np.zeros((0, 2))
+        self.period_ref = np.array([ln.pairs.period_ref for ln in lanes])
+        self.skin = np.array([ln.pairs.skin for ln in lanes])
+        self.particle_nonempty = np.flatnonzero(np.diff(self.po) > 0)
 
     def save_lanes(self):
         """Copy each lane's Newton counters back to it (before the batch is rebuilt)."""
@@ -127,6 +132,17 @@ class BatchArrays:
         if len(values):
             out[self.nonempty] = np.maximum.reduceat(values, self.pa[self.nonempty])
         return out
+
+    def stale(self, x, period):
+        """(B,) bool: the lane's particles moved so far from where its pair set was made
+        that a pair outside the set could have come within R (PairSet.stale, for all)."""
+        dx = (x - self.x_ref).reshape(-1)
+        m2 = dx[0::2] * dx[0::2] + dx[1::2] * dx[1::2]
+        moved = np.zeros(len(self.lanes))
+        ne = self.particle_nonempty
+        if len(ne):
+            moved[ne] = np.sqrt(np.maximum.reduceat(m2, self.po[ne]))
+        return 2.0 * moved + np.abs(period - self.period_ref) >= self.skin
 
     def dof_sum(self, values):
         """The sum of ``values`` (nq,) over each lane's unknowns (0 for a lane without)."""
@@ -160,17 +176,21 @@ class BatchArrays:
     def jacobian(self, lane, solver, d, nx, ny, d0, solve, sigma):
         """CSR values of ``lane``'s Jacobian (its ``solver.pattern``) at the pair geometry
         d, n (all lanes' arrays) and load σ: element tangents of the pattern's pairs,
-        zero where the pair is not a bond in the solve, and the load coupling −σ/n_top."""
+        zero where the pair is not a bond in the solve, and the load coupling −σ/n_top.
+        The tangents are made entry by entry from the three stiffness components of
+        each bond (the same numbers as :func:`~ncdtruss.element.element_tangents`)."""
         with event("kernels"):
             pp = self.pa[lane] + solver.pp
             on = solve[pp]
             b = pp[on]                     # the bonds in the solve: the others add zeros
             dd, dd0 = d[b], d0[b]
             c0 = self.c0[lane]
-            ke = np.zeros((len(pp), 5, 5))
-            ke[on] = element_tangents(np.column_stack([nx[b], ny[b]]), dd, dd0, c0 * (dd - dd0) / dd0, self.ps[b], c0)
+            k = np.zeros((len(pp), 3))
+            k[on] = np.column_stack(stiffness_components(nx[b], ny[b], dd, dd0, c0 * (dd - dd0) / dd0, c0))
+            w = k.reshape(-1).take(solver.take)
+            w *= solver.coef
         with event("assembly"):
             extra = None
             if len(solver.pattern.extra_slot):
                 extra = np.full(len(solver.pattern.extra_slot), -sigma / solver.ntop)
-            return solver.pattern.values(ke, extra)
+            return solver.pattern.assemble(w, extra)

@@ -121,8 +121,10 @@ class Engine:
         bad = ~conv & (~np.isfinite(r) | (its >= SNES_MAX_IT) | (started & (r > 1e3 * r0)))
         slow = r > CHORD_RATE * A.rprev
         stepping = np.flatnonzero(~conv & ~bad)
-        cache = (x, period, d, nx, ny, g, r)
-        for k in np.flatnonzero(conv | bad):
+        answering = np.flatnonzero(conv | bad)
+        stale = A.stale(x, period) if len(answering) else None
+        cache = (x, period, d, nx, ny, g, r, stale)
+        for k in answering:
             lane = live[k]
             if not lane.done:
                 self._guard(lane, lambda: self._answer(lane, k, bool(conv[k]), int(its[k]), cache))
@@ -130,7 +132,7 @@ class Engine:
             self._steps(live, stepping, R, r, r0, slow, cache)
 
     def _answer(self, lane, k, converged, its, cache):
-        x, period, d, nx, ny, g, r = cache
+        x, period, d, nx, ny, g, r, stale = cache
         A = self.arrays
         if not converged:
             if np.isfinite(r[k]) and r[k] <= A.floor[k]:
@@ -138,13 +140,13 @@ class Engine:
             return self.handover(lane)
         pa, pz = A.pa[k], A.pa[k + 1]
         lane.solved(lane.qi, its, (x[A.po[k]:A.po[k + 1]], float(period[k]), d[pa:pz], nx[pa:pz], ny[pa:pz],
-                                   float(g[k])))
+                                   float(g[k]), bool(stale[k])))
 
     def _steps(self, live, stepping, R, r, r0, slow, cache):
         """One Newton (or chord) step of each lane in ``stepping``: a new factorization of
         a lane whose bond set changed or whose chord's rate is slower than CHORD_RATE, one
         triangular solve each (into the batch's ``sol``), then the updates of all at once."""
-        x, period, d, nx, ny, g, _ = cache
+        x, period, d, nx, ny = cache[:5]
         A = self.arrays
         A.rhs[:] = R
         ok = np.zeros(len(live), bool)

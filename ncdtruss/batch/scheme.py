@@ -101,7 +101,8 @@ class Lane(LaneBook):
 
     def solved(self, q, its, geo=None):
         """The engine found the equilibrium of the pending request: unknowns q, and (from
-        the engine's arrays) ``geo`` = (x, L, d, n, g) of that state, if it has them."""
+        the engine's arrays) ``geo`` = (x, L, d, nx, ny, g, whether the pair set is stale)
+        of that state, if it has them."""
         st = self.st
         st.newton_its = its
         st.newton_total += its
@@ -110,10 +111,11 @@ class Lane(LaneBook):
         if geo is None:
             st.x, st.period, self.d, self.nx, self.ny = self.evaluate(self.q)
             self.g = None
+            stale = self.pairs.stale(st.x, st.period)
         else:
-            x, st.period, self.d, self.nx, self.ny, self.g = geo
+            x, st.period, self.d, self.nx, self.ny, self.g, stale = geo
             st.x = x.copy()
-        if self.pairs.stale(st.x, st.period):        # a pair outside the set may come within R
+        if stale:        # a pair outside the set may come within R
             self.pairs = PairSet(st.x, st.period, self.pairs.bonds(), self.radius, self.specimen.n)
             self.build()
             self.q = self.unknowns()
