@@ -12,7 +12,7 @@ last load), recording every equilibrium on the way. They are registered in
 * ``event``: steps of at most ``scheme.max_step`` (of the branch) along the path; when
   the event functions (bond strain − S, (R − d)/R of the nearest non-bonded pairs) change
   sign within a step, the load of the first event is found by a safeguarded secant
-  (Illinois) iteration to ``scheme.load_tol``, the event applied there and relaxed at
+  (Anderson–Björck) iteration to ``scheme.load_tol``, the event applied there and relaxed at
   that load, and the path goes on. Its answer does not depend on a step size.
 
 When Newton fails, :func:`ncdtruss.ladder.reach` halves the step or follows the descent
@@ -177,12 +177,19 @@ def root_fraction(g_lo, g_hi, width, tol) -> float:
 
 def illinois_update(lo, hi, g_lo, g_hi, side, trial, g):
     """The bracket after a trial: ``trial`` (any state) with event value g replaces the
-    end on its side of the root; an end kept twice in a row has its g halved (Illinois),
-    so that the secant does not stall on one side. ``side``: +1 if the last trial replaced
-    the right end, −1 the left, 0 at the start. Returns (lo, hi, g_lo, g_hi, side)."""
+    end on its side of the root. An end kept twice in a row has its g scaled down so
+    that the secant does not stall on one side: by m = 1 − g/g_replaced (Anderson and
+    Björck's rule: the less the moving end gained, the harder the kept end is pulled in),
+    or by 1/2 (Illinois) where that is not in (0, 1). ``side``: +1 if the last trial
+    replaced the right end, −1 the left, 0 at the start. Returns (lo, hi, g_lo, g_hi, side)."""
     if g > 0.0:
-        return lo, trial, (0.5 * g_lo if side == 1 else g_lo), g, 1
-    return trial, hi, g, (0.5 * g_hi if side == -1 else g_hi), -1
+        return lo, trial, (_pull(g, g_hi) * g_lo if side == 1 else g_lo), g, 1
+    return trial, hi, g, (_pull(g, g_lo) * g_hi if side == -1 else g_hi), -1
+
+
+def _pull(g, g_replaced):
+    m = 1.0 - g / g_replaced if g_replaced != 0.0 else 0.0
+    return m if 0.0 < m < 1.0 else 0.5
 
 
 def bracket_event(run, st, lo, hi, g_lo, g_hi, cand, tol) -> float:
@@ -195,7 +202,7 @@ def bracket_event(run, st, lo, hi, g_lo, g_hi, cand, tol) -> float:
             break
         if hi[0] is None:  # the right end has no equilibrium: bisect from the left end
             t = 0.5
-        else:  # Illinois: secant on the two ends, halving the weight of an end kept twice
+        else:  # secant on the two ends (their g scaled down when kept twice: illinois_update)
             t = root_fraction(g_lo, g_hi, abs(hi[2] - lo[2]), tol)
         lam = lo[2] + t * (hi[2] - lo[2])
         near = lo if (t < 0.5 or hi[0] is None) else hi

@@ -114,17 +114,17 @@ def _close_bracket(g, lo, hi, tol):
 
 
 @pytest.mark.parametrize("name, g, root, most", [
-    # (most: the evaluations allowed; a fixed 2% margin, the rule before, took 6, 8, 9,
-    # 11, 5 and 10)
+    # (most: the evaluations allowed; a fixed 2% margin with Illinois' halving, the rule
+    # before, took 6, 8, 9, 11, 5 and 10)
     ("linear", lambda x: x - 0.0123456789, 0.0123456789, 2),
     # a bond's strain along the path: smooth, curved a little, or strongly
-    ("gentle", lambda x: np.expm1(2 * x) - 0.03, np.log1p(0.03) / 2, 5),
-    ("curved", lambda x: np.expm1(40 * x) - 0.5, np.log1p(0.5) / 40, 9),
+    ("gentle", lambda x: np.expm1(2 * x) - 0.03, np.log1p(0.03) / 2, 4),
+    ("curved", lambda x: np.expm1(40 * x) - 0.5, np.log1p(0.5) / 40, 7),
     # the largest of two event functions, the critical bond changing inside the bracket
-    ("kink", lambda x: max(3 * (x - 0.03), 0.2 * (x - 0.02)), 0.02, 8),
+    ("kink", lambda x: max(3 * (x - 0.03), 0.2 * (x - 0.02)), 0.02, 7),
     # a root at the very end of the step, and a function flat on one side
     ("end", lambda x: x - 0.05 * (1 - 1e-10), 0.05 * (1 - 1e-10), 2),
-    ("flat", lambda x: (x - 0.01) ** 3 + 1e-3 * (x - 0.01), 0.01, 8),
+    ("flat", lambda x: (x - 0.01) ** 3 + 1e-3 * (x - 0.01), 0.01, 7),
 ])
 def test_event_load_bracket_closes_around_the_root_in_few_evaluations(name, g, root, most):
     # a step of 0.05 of the branch and the default tolerance, 1e-9 of it

@@ -2,7 +2,7 @@
 
 The logic is :func:`ncdtruss.schemes.advance_event` and :func:`~ncdtruss.schemes.settle`
 (steps of at most ``scheme.max_step`` along the path, the first event's load by a
-safeguarded secant (Illinois) iteration to ``scheme.load_tol``, the event applied and
+safeguarded secant (Anderson–Björck) iteration to ``scheme.load_tol``, the event applied and
 relaxed there), cut where the scalar code solves: the lane asks the engine for an
 equilibrium at a load (:meth:`Lane.ask`) and goes on in :meth:`Lane.solved` when the
 engine has it. The engine solves every lane's request in one batched Newton iteration at
