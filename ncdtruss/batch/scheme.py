@@ -23,6 +23,8 @@ from .lane import LaneSolver, PairSet
 from .rules import event_values
 
 STEP, ROOT, RELAX, INIT = "step", "root", "relax", "init"
+PATH_POINTS = 4     # states of the elastic path the step predictor extrapolates (a cubic: 1.06 Newton
+                    # iterations per step on the default specimen; 3 points, a parabola: 1.75; 5: 1.11)
 
 
 class Lane(LaneBook):
@@ -177,19 +179,25 @@ class Lane(LaneBook):
         self.ask(nxt, self.predict(nxt))
 
     def predict(self, load):
-        """The iterate to start from at ``load``: the parabola through the last three states
-        of the current elastic path (same bonds, same unknowns), or the secant through two,
-        else the current state."""
-        if self.prev is None:
+        """The iterate to start from at ``load``: the polynomial through the current state
+        and up to PATH_POINTS − 1 earlier states of the current elastic path (same bonds,
+        same unknowns), extrapolated (Lagrange); the current state if there are none. At a
+        load reversal the path comes back over its own loads: only the states since are used."""
+        pts = [(self.cur, self.q)]
+        for lam, q in reversed(self.prev or ()):
+            if any(lam == seen for seen, _ in pts):
+                break
+            pts.append((lam, q))
+        if len(pts) == 1:
             return self.q.copy()
-        (lam1, q1), lam0 = self.prev[-1], self.cur
-        lam2, q2 = self.prev[0]
-        if len(self.prev) == 1 or lam2 in (lam0, lam1):  # (at a load reversal the path comes back)
-            return self.q + (self.q - q1) * ((load - lam0) / (lam0 - lam1))
-        w0 = (load - lam1) * (load - lam2) / ((lam0 - lam1) * (lam0 - lam2))
-        w1 = (load - lam0) * (load - lam2) / ((lam1 - lam0) * (lam1 - lam2))
-        w2 = (load - lam0) * (load - lam1) / ((lam2 - lam0) * (lam2 - lam1))
-        return w0 * self.q + w1 * q1 + w2 * q2
+        out = np.zeros_like(self.q)
+        for a, (la, qa) in enumerate(pts):
+            w = 1.0
+            for b, (lb, _) in enumerate(pts):
+                if b != a:
+                    w *= (load - lb) / (la - lb)
+            out += w * qa
+        return out
 
     def _after_pending(self):
         if self.g > 0.0:
@@ -198,7 +206,7 @@ class Lane(LaneBook):
 
     def _after_step(self):
         if self.g <= 0.0:  # no event in this step
-            self.prev = ((self.prev or [])[-1:]) + [(self.cur, self.lo[0])]
+            self.prev = ((self.prev or [])[2 - PATH_POINTS:]) + [(self.cur, self.lo[0])]
             self.elastic, self.cur = True, self.nxt
             if self.nxt == self.target:
                 return self.settle(self.nxt, True, self.increment_done)
