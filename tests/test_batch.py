@@ -90,3 +90,18 @@ def test_which_runs_take_the_batch_engine():
     assert not eligible(_cfg(solver__linear="gamg"))
     assert not eligible(_cfg(output__checkpoint_every=10))
     assert not eligible(_cfg(), restart=True)
+
+
+def test_the_step_predictor_stays_tame_across_a_load_reversal():
+    """The peak on an output point: after the reversal the path comes back over loads
+    equal to those of the way up but for rounding. An extrapolation through both (weights
+    ~ (step / 1e-18)^2) put particles on top of each other (d = 0); the predictor leaves
+    out a state closer than a quarter of the step to one it uses."""
+    kw = dict(specimen__disorder=0.6, load__targets=[0.0, -0.01, 0.0])
+    with np.errstate(divide="raise", invalid="raise"):
+        b = run_batch([_cfg(k, **kw) for k in (1, 2)])
+    for k, got in zip((1, 2), b):
+        a = run(_cfg(k, engine="snes", **kw))
+        assert a.outcome == got.outcome == "completed"
+        _close(a, got, 1e-7)
+        assert _events(a) == _events(got)

@@ -181,11 +181,16 @@ class Lane(LaneBook):
     def predict(self, load):
         """The iterate to start from at ``load``: the polynomial through the current state
         and up to PATH_POINTS − 1 earlier states of the current elastic path (same bonds,
-        same unknowns), extrapolated (Lagrange); the current state if there are none. At a
-        load reversal the path comes back over its own loads: only the states since are used."""
+        same unknowns), extrapolated (Lagrange); the current state if there are none. The
+        elastic path is reversible, so states from before a load reversal count too, but a
+        state closer than a quarter of the step to one already used ends the list."""
         pts = [(self.cur, self.q)]
+        reach = abs(load - self.cur)
         for lam, q in reversed(self.prev or ()):
-            if any(lam == seen for seen, _ in pts):
+            # a state too close to one used (a short step that ended just past an event, or
+            # the same load on the way back after a reversal, equal but for rounding) would
+            # make the extrapolation wild: weights ~ (reach / gap)^degree
+            if any(abs(lam - seen) < 0.25 * reach for seen, _ in pts):
                 break
             pts.append((lam, q))
         if len(pts) == 1:
