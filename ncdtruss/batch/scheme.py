@@ -23,8 +23,8 @@ from .lane import LaneSolver, PairSet
 from .rules import event_values
 
 STEP, ROOT, RELAX, INIT = "step", "root", "relax", "init"
-PATH_POINTS = 4     # states of the elastic path the step predictor extrapolates (a cubic: 1.06 Newton
-                    # iterations per step on the default specimen; 3 points, a parabola: 1.75; 5: 1.11)
+PATH_POINTS = 4     # states of the elastic path the step predictor extrapolates (a cubic: 1.10 Newton
+                    # iterations per step on the default specimen; 3 points, a parabola: 1.75)
 
 
 class Lane(LaneBook):
