@@ -175,7 +175,7 @@ def root_fraction(g_lo, g_hi, width, tol) -> float:
     return min(max(t, m), 1.0 - m)
 
 
-def illinois_update(lo, hi, g_lo, g_hi, side, trial, g):
+def bracket_update(lo, hi, g_lo, g_hi, side, trial, g):
     """The bracket after a trial: ``trial`` (any state) with event value g replaces the
     end on its side of the root. An end kept twice in a row has its g scaled down so
     that the secant does not stall on one side: by m = 1 − g/g_replaced (Anderson and
@@ -202,7 +202,7 @@ def bracket_event(run, st, lo, hi, g_lo, g_hi, cand, tol) -> float:
             break
         if hi[0] is None:  # the right end has no equilibrium: bisect from the left end
             t = 0.5
-        else:  # secant on the two ends (their g scaled down when kept twice: illinois_update)
+        else:  # secant on the two ends (their g scaled down when kept twice: bracket_update)
             t = root_fraction(g_lo, g_hi, abs(hi[2] - lo[2]), tol)
         lam = lo[2] + t * (hi[2] - lo[2])
         near = lo if (t < 0.5 or hi[0] is None) else hi
@@ -213,7 +213,7 @@ def bracket_event(run, st, lo, hi, g_lo, g_hi, cand, tol) -> float:
             side = 0
             continue
         g = event_value(run, st, cand)
-        lo, hi, g_lo, g_hi, side = illinois_update(lo, hi, g_lo, g_hi, side, (st.x.copy(), st.period, lam), g)
+        lo, hi, g_lo, g_hi, side = bracket_update(lo, hi, g_lo, g_hi, side, (st.x.copy(), st.period, lam), g)
     if hi[0] is None:  # the right end has no state: solve there from the left end
         st.x, st.period = lo[0].copy(), lo[1]
         if not solve_at(run, st, hi[2]):

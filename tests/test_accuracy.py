@@ -100,16 +100,16 @@ def test_newton_tolerance_moves_the_answer_by_less_than_the_tolerance():
 
 
 def _close_bracket(g, lo, hi, tol):
-    """The event scheme's root iteration (schemes.root_fraction + illinois_update) on a
+    """The event scheme's root iteration (schemes.root_fraction + bracket_update) on a
     scalar function g of the load: (lo, hi, evaluations)."""
-    from ncdtruss.schemes import illinois_update, root_fraction
+    from ncdtruss.schemes import bracket_update, root_fraction
 
     g_lo, g_hi, side, n = g(lo), g(hi), 0, 0
     while abs(hi - lo) > tol and n < 200:
         t = root_fraction(g_lo, g_hi, abs(hi - lo), tol)
         lam = lo + t * (hi - lo)
         n += 1
-        lo, hi, g_lo, g_hi, side = illinois_update(lo, hi, g_lo, g_hi, side, lam, g(lam))
+        lo, hi, g_lo, g_hi, side = bracket_update(lo, hi, g_lo, g_hi, side, lam, g(lam))
     return lo, hi, n
 
 

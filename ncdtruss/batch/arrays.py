@@ -11,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 from .._petsc import event
-from ..element import geometry_components, stiffness_components
+from .lane import moved_past_skin
+from ..element import axial_force, geometry_components, stiffness_components
 
 
 def _offsets(sizes):
@@ -142,7 +143,7 @@ class BatchArrays:
         ne = self.particle_nonempty
         if len(ne):
             moved[ne] = np.sqrt(np.maximum.reduceat(m2, self.po[ne]))
-        return 2.0 * moved + np.abs(period - self.period_ref) >= self.skin
+        return moved_past_skin(moved, np.abs(period - self.period_ref), self.skin)
 
     def dof_sum(self, values):
         """The sum of ``values`` (nq,) over each lane's unknowns (0 for a lane without)."""
@@ -164,7 +165,7 @@ class BatchArrays:
         """R (nq,) of every lane: the internal forces of the bonds in the solve (``solve``
         mask over pairs) minus the dead load σ L / n_top on the top rows (stress lanes)."""
         with event("kernels"):
-            f = np.where(solve, self.pair_c0 * (d - d0) / d0, 0.0)
+            f = np.where(solve, axial_force(d, d0, self.pair_c0), 0.0)
             fx, fy = f * nx, f * ny
             w = np.concatenate([-fx, -fy, fx, fy, self.ps * fx])
             R = np.bincount(self.dofs5, weights=w, minlength=self.nq + 1)[: self.nq]
@@ -186,7 +187,7 @@ class BatchArrays:
             dd, dd0 = d[b], d0[b]
             c0 = self.c0[lane]
             k = np.zeros((len(pp), 3))
-            k[on] = np.column_stack(stiffness_components(nx[b], ny[b], dd, dd0, c0 * (dd - dd0) / dd0, c0))
+            k[on] = np.column_stack(stiffness_components(nx[b], ny[b], dd, dd0, axial_force(dd, dd0, c0), c0))
             w = k.reshape(-1).take(solver.take)
             w *= solver.coef
         with event("assembly"):

@@ -146,7 +146,7 @@ class Engine:
         """One Newton (or chord) step of each lane in ``stepping``: a new factorization of
         a lane whose bond set changed or whose chord's rate is slower than CHORD_RATE, one
         triangular solve each (into the batch's ``sol``), then the updates of all at once."""
-        x, period, d, nx, ny = cache[:5]
+        d, nx, ny = cache[2:5]
         A = self.arrays
         A.rhs[:] = R
         ok = np.zeros(len(live), bool)

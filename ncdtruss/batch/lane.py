@@ -28,6 +28,13 @@ def decode_keys(keys, n):
     return ij // n, ij % n, s
 
 
+def moved_past_skin(moved, period_change, skin):
+    """Whether a pair outside a Verlet set (built with ``skin``) may have come within R,
+    after the particles moved at most ``moved`` and the period by ``period_change``
+    (scalars or arrays of one value per lane)."""
+    return 2.0 * moved + period_change >= skin
+
+
 class PairSet:
     """The pairs of one specimen (sorted by key) and their bond state.
 
@@ -66,11 +73,9 @@ class PairSet:
 
     def stale(self, x, period) -> bool:
         """The particles moved so far that a pair outside the set could have come within R."""
-        if not len(x):
-            return abs(period - self.period_ref) >= self.skin
         dx = (x - self.x_ref).reshape(-1)
-        moved = np.sqrt(np.max(dx[0::2] * dx[0::2] + dx[1::2] * dx[1::2]))
-        return 2.0 * moved + abs(period - self.period_ref) >= self.skin
+        moved = np.sqrt(np.max(dx[0::2] * dx[0::2] + dx[1::2] * dx[1::2])) if len(dx) else 0.0
+        return bool(moved_past_skin(moved, abs(period - self.period_ref), self.skin))
 
 
 class LaneSolver:

@@ -17,7 +17,7 @@ from ..outcomes import COMPLETED, SOLVER_FAILURE
 from ..state import RunEnded
 from ..element import geometry_components
 from ..problem import newton_tolerances
-from ..schemes import illinois_update, root_fraction
+from ..schemes import bracket_update, root_fraction
 from .book import LaneBook
 from .lane import LaneSolver, PairSet
 from .rules import event_values
@@ -41,8 +41,7 @@ class Lane(LaneBook):
             self.fix_y[self.specimen.top] = True
         self.pairs = PairSet(self.st.x, self.st.period, self.st.bonds, self.radius, self.specimen.n)
         self.build()
-        self.increments = list(run.increments())
-        self.at = 0                  # the next of the increments to look at
+        self.increments = run.increments()
         self.mode = INIT
         self.load_target = None      # the load of the pending request (None: no request)
         self.done = False
@@ -145,9 +144,7 @@ class Lane(LaneBook):
         self.next_increment()
 
     def next_increment(self):
-        while self.at < len(self.increments):
-            b, k, start, target, ends = self.increments[self.at]
-            self.at += 1
+        for b, k, start, target, ends in self.increments:   # (a generator: it goes on where it stopped)
             if (b, k) <= self.st.position:
                 continue
             self.b, self.k, self.target, self.ends = b, k, target, ends
@@ -219,7 +216,7 @@ class Lane(LaneBook):
         self.hi, self.side, self.rounds = (self.q.copy(), self.nxt, self.g), 0, 0
         self.root_next()
 
-    # -- the first event's load: schemes.root_fraction and illinois_update, as bracket_event ----
+    # -- the first event's load: schemes.root_fraction and bracket_update, as bracket_event -----
     def root_next(self):
         (q_lo, l_lo, g_lo), (q_hi, l_hi, g_hi) = self.lo, self.hi
         if abs(l_hi - l_lo) <= self.tol or self.rounds >= 200:
@@ -231,8 +228,8 @@ class Lane(LaneBook):
 
     def _after_root(self):
         self.rounds += 1
-        lo, hi, g_lo, g_hi, self.side = illinois_update(self.lo[:2], self.hi[:2], self.lo[2], self.hi[2], self.side,
-                                                        (self.q.copy(), self.lam), self.g)
+        lo, hi, g_lo, g_hi, self.side = bracket_update(self.lo[:2], self.hi[:2], self.lo[2], self.hi[2], self.side,
+                                                       (self.q.copy(), self.lam), self.g)
         self.lo, self.hi = lo + (g_lo,), hi + (g_hi,)
         self.root_next()
 
