@@ -107,6 +107,8 @@ class Run:
 
     # -- observers ---------------------------------------------------------------------
     def notify(self, method, *args):
+        if not self.observers:
+            return
         with event("output"):
             for ob in self.observers:
                 fn = getattr(ob, method, None)

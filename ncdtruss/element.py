@@ -37,13 +37,20 @@ def geometry_components(x, period, i, j, shift):
     quantities as :func:`geometry`, in 1D arrays from flat gathers (a few times faster
     than the 2D fancy indexing, which matters in the batch engine's inner loop).
     ``period`` may be an array (one L per bond)."""
-    xf = np.asarray(x).reshape(-1)
     i2, j2 = 2 * np.asarray(i), 2 * np.asarray(j)
-    rx = xf.take(j2)
-    rx -= xf.take(i2)
+    return geometry_gathered(np.asarray(x).reshape(-1), period, (i2, i2 + 1, j2, j2 + 1), shift)
+
+
+def geometry_gathered(xf, period, flat, shift):
+    """:func:`geometry_components` of flat positions ``xf`` (2n,) with the bonds' flat
+    coordinate indices ``flat`` = (2i, 2i + 1, 2j, 2j + 1) given (kept by a caller that
+    evaluates the same bonds many times)."""
+    xi, yi, xj, yj = flat
+    rx = xf.take(xj)
+    rx -= xf.take(xi)
     rx += shift * period
-    ry = xf.take(j2 + 1)
-    ry -= xf.take(i2 + 1)
+    ry = xf.take(yj)
+    ry -= xf.take(yi)
     d = np.sqrt(rx * rx + ry * ry)
     inv = 1.0 / d
     return d, rx * inv, ry * inv

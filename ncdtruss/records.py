@@ -64,7 +64,9 @@ def record_state(run, st, branch, increment, rnd, elastic=False) -> dict:
 
 def append_row(run, st, row) -> dict:
     """Append ``row`` to the records (after the checks of :func:`record_state`)."""
-    bad = [k for k, v in row.items() if isinstance(v, float) and not math.isfinite(v)]
+    # (the sum of the floats is finite when each is, but for an overflow: then the names)
+    bad = [] if math.isfinite(sum(v for v in row.values() if isinstance(v, float))) else \
+        [k for k, v in row.items() if isinstance(v, float) and not math.isfinite(v)]
     if bad and not (bad == ["sigma22_norm"] and run.vfe == 0):
         raise RunEnded(SOLVER_FAILURE, f"non-finite value in the state at load {st.load:.6g}")
     st.records.append(row)

@@ -12,7 +12,7 @@ import numpy as np
 
 from .._petsc import event
 from .lane import moved_past_skin
-from ..element import axial_force, geometry_components, stiffness_components
+from ..element import axial_force, geometry_gathered, stiffness_components
 
 
 def _offsets(sizes):
@@ -34,6 +34,7 @@ class BatchArrays:
         self.pi = cat([ln.pairs.i + self.po[k] for k, ln in enumerate(lanes)])
         self.pj = cat([ln.pairs.j + self.po[k] for k, ln in enumerate(lanes)])
         self.ps = cat([ln.pairs.s for ln in lanes]).astype(float)
+        self.flat = (2 * self.pi, 2 * self.pi + 1, 2 * self.pj, 2 * self.pj + 1)   # (geometry's gathers)
         self.c0 = np.array([ln.c0 for ln in lanes])
         edof = [ln.solver.edof + np.where(ln.solver.edof >= 0, self.do[k], 0) for k, ln in enumerate(lanes)]
         e = cat(edof) if edof else np.zeros((0, 5), np.int64)
@@ -125,7 +126,7 @@ class BatchArrays:
     def geometry(self, x, period):
         """Lengths d (P,) and unit vector components nx, ny (P,) of every pair."""
         per_pair = period[0] if len(self.lanes) == 1 else period.take(self.pair_lane)
-        return geometry_components(x, per_pair, self.pi, self.pj, self.ps)
+        return geometry_gathered(x.reshape(-1), per_pair, self.flat, self.ps)
 
     def lane_max(self, values):
         """The largest of ``values`` (P,) over each lane's pairs (−inf for a lane without)."""

@@ -21,9 +21,9 @@ class LaneBook:
         else:
             force = top_reaction(self.pairs, self.solve_mask, self.d, self.nx, self.ny, self.c0, self.specimen.top)
             sigma = force / st.period
-        u = lane_energy(self.d, self.pairs.d0, self.solve_mask, self.c0)
+        u = lane_energy(self.d, self.pairs.d0, self.solve_idx, self.c0)
         row = make_row(self.run, st, branch, increment, rnd, elastic, force, sigma, u,
-                       self.solver.dm.n_rattlers, int(self.pairs.bond.sum()))
+                       self.solver.dm.n_rattlers, self.nbonds)
         if self.run.observers:  # observers read the state's bonds
             st.bonds = self.pairs.bonds()
         append_row(self.run, st, row)
@@ -33,7 +33,7 @@ class LaneBook:
         With no event due (g < 0), no rattler bond (whose rest length follows) and no
         blocked pair (which may leave the block list), the rules change nothing: skipped."""
         st, pairs = self.st, self.pairs
-        if self.g < 0.0 and not len(st.blocked) and not (pairs.bond & ~self.solver.in_pattern).any():
+        if self.g < 0.0 and not len(st.blocked) and not self.rattler_bonds:
             st.last_detached = False
             return False
         state = len(st.records) - 1

@@ -140,7 +140,7 @@ class LaneSolver:
         ksp.setFromOptions()
         self.ksp, self.pc = ksp, pc
         self.error = PETSc.Error
-        self.factored = False
+        self.factor = None
 
     def bind(self, rhs, sol):
         """Solve from ``rhs`` into ``sol`` (ndof,) from now on: PETSc vectors on these
@@ -158,17 +158,25 @@ class LaneSolver:
         self.data[:] = data
         self.mat.stateIncrease()
         self.pc.setReusePreconditioner(False)
-        self.factored = True
+        self.factor = None
 
     def solve(self) -> bool:
         """sol = A⁻¹ rhs with the latest factorization (the bound arrays); False on a
-        PETSc error or a failed solve."""
+        PETSc error or a failed solve. A solve with new matrix values goes through the KSP
+        (which factors); the others are the factor's triangular solves alone (MatSolve:
+        the same operation without KSP's and PC's per-call checks)."""
         try:
+            if self.factor is not None:
+                self.factor.solve(self.b, self.x)
+                return True
             self.ksp.solve(self.b, self.x)
         except self.error:
             return False
         self.pc.setReusePreconditioner(True)
-        return self.ksp.getConvergedReason() >= 0
+        if self.ksp.getConvergedReason() < 0:
+            return False
+        self.factor = self.pc.getFactorMatrix()
+        return True
 
     def destroy(self):
         for o in (self.ksp, self.b, self.x, self.mat):

@@ -39,8 +39,10 @@ def lane_update(pairs, solve, d, radius, detach_strain, c0, state_index, blocked
 
 
 def lane_energy(d, d0, solve, c0) -> float:
-    """U (c0 ax) of the bonds in the solve."""
-    return float(energy(d[solve], d0[solve], c0).sum())
+    """U (c0 ax) of the bonds in the solve (``solve``: their indices, or a mask)."""
+    if solve.dtype == bool:
+        solve = np.flatnonzero(solve)
+    return float(energy(d.take(solve), d0.take(solve), c0).sum())
 
 
 def top_reaction(pairs, solve, d, nx, ny, c0, top) -> float:

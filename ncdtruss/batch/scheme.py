@@ -73,6 +73,10 @@ class Lane(LaneBook):
         else:
             self.solve_mask[:] = solve
             self.blocked_mask[:] = blocked
+        self.solve_idx = np.flatnonzero(solve)       # (what the records sum over)
+        self.nbonds = int(np.count_nonzero(self.pairs.bond))
+        # a bond out of the solve (a rattler's) follows its length at every update
+        self.rattler_bonds = self.nbonds > len(self.solve_idx)
 
     def evaluate(self, q):
         """Positions, period and the pair geometry (d, nx, ny) of the lane's unknowns q."""
@@ -124,7 +128,7 @@ class Lane(LaneBook):
             self.g = None
         if self.g is None:
             self.g = self.event_value()
-        {INIT: self._after_init, STEP: self._after_step, ROOT: self._after_root, RELAX: self._after_relax}[self.mode]()
+        getattr(self, "_after_" + self.mode)()
 
     def event_value(self):
         return event_values(self.pairs, self.solve_mask, self.d, self.radius, self.run.detach_strain,
