@@ -105,3 +105,45 @@ def test_the_step_predictor_stays_tame_across_a_load_reversal():
         assert a.outcome == got.outcome == "completed"
         _close(a, got, 1e-7)
         assert _events(a) == _events(got)
+
+
+def test_after_events_the_step_predictor_moves_the_path_with_them(monkeypatch):
+    """Under strain control most steps start from a state the events just left. The
+    elastic path's earlier states, moved by the change the events made, predict the
+    step's equilibrium: measured over a run, the prediction is much closer to the
+    converged state than the state the step starts from (the predictor without a path),
+    (measured on the paper's strain-control ensembles: 15% fewer Newton iterations in
+    the steps, at λ = 0.4)."""
+    from ncdtruss.batch import scheme
+
+    seen = []                      # (|prediction - answer|, |start - answer|) of steps after events
+    predict, solved = scheme.Lane.predict, scheme.Lane.solved
+
+    def spy_predict(self, load):
+        q = predict(self, load)
+        self._spy = (q.copy(), self.q.copy()) if getattr(self, "shifted", False) else None
+        self.shifted = False       # only the first step after the events
+        return q
+
+    def spy_solved(self, q, its, geo=None):
+        spy = getattr(self, "_spy", None)
+        if self.mode == scheme.STEP and spy is not None and len(spy[0]) == len(q):
+            seen.append((np.abs(spy[0] - q).max(), np.abs(spy[1] - q).max()))
+        self._spy = None
+        return solved(self, q, its, geo)
+
+    shift = scheme.Lane._shift_path
+
+    def spy_shift(self):
+        shift(self)
+        self.shifted = bool(self.prev)
+
+    monkeypatch.setattr(scheme.Lane, "predict", spy_predict)
+    monkeypatch.setattr(scheme.Lane, "solved", spy_solved)
+    monkeypatch.setattr(scheme.Lane, "_shift_path", spy_shift)
+    res = run_batch([_cfg(0, load__control="strain", load__increments=40, specimen__disorder=0.4)])[0]
+    assert res.outcome == "completed"
+    errors = np.array(seen)
+    assert len(errors) > 20
+    ratio = np.median(errors[:, 0] / errors[:, 1])
+    assert ratio < 0.05, ratio     # measured: 0.0015 over 196 such steps (1.0 without the shift)

@@ -60,7 +60,6 @@ class LaneBook:
             if len(att):
                 st.attached_since.append(self._bonds_of(att))
         self.refresh = True
-        self.prev = None
         self.run.budget.check(st)
         if self._dofs_may_change(det, att):
             self.build()          # a particle became a rattler or joined again: a new DOF map
