@@ -105,15 +105,15 @@ class Engine:
             ln.slot, ln.epoch = k, self.arrays
 
     def _iterate(self, live):
-        """One Newton iteration of every lane: the residuals and event values of all in one
-        go, then the converged lanes go on with their schemes and the others take a step."""
+        """One Newton iteration of every lane: the residuals of all in one go (and the event
+        values, if a lane has its answer), then the converged lanes go on with their schemes
+        and the others take a step."""
         A = self.arrays
         x, period = A.positions(A.q, A.base_x, A.base_period)
         with event("kernels"):
             d, nx, ny = A.geometry(x, period)
         R = A.residual(d, nx, ny, A.d0, A.solve, period, A.sigma)
         r = np.sqrt(A.dof_sum(R * R))
-        g = A.event_values(d, A.d0, A.solve, A.bond, A.blocked)
         its = A.its.copy()
         started = its > 0
         r0 = np.where(started, A.r0, r)
@@ -122,7 +122,10 @@ class Engine:
         slow = r > CHORD_RATE * A.rprev
         stepping = np.flatnonzero(~conv & ~bad)
         answering = np.flatnonzero(conv | bad)
-        stale = A.stale(x, period) if len(answering) else None
+        g = stale = None          # (what only the answers read)
+        if len(answering):
+            g = A.event_values(d, A.d0, A.solve, A.bond, A.blocked)
+            stale = A.stale(x, period)
         cache = (x, period, d, nx, ny, g, r, stale)
         for k in answering:
             lane = live[k]
