@@ -18,6 +18,12 @@ import numpy as np
 from ._petsc import get_petsc, has_coo
 
 
+def index_dtype(bound: int):
+    """The integer type for indices below ``bound``: int32 (half the memory of the maps
+    that scale with the bonds) unless they could overflow it."""
+    return np.int32 if bound < 2 ** 31 - 1 else np.int64
+
+
 class Pattern:
     """CSR pattern of one topology and the scatter map of its element entries.
 
@@ -40,13 +46,19 @@ class Pattern:
         key = r_all * self.ndof + c_all
         uniq, inv = np.unique(key, return_inverse=True)
         self.nnz = len(uniq)
-        self.rows = uniq // self.ndof
-        self.cols = uniq % self.ndof
+        it = index_dtype(max(self.nnz, self.ndof))
+        self.cols = (uniq % self.ndof).astype(it)
         nv = len(self.valid)
-        self.slot = inv[:nv]
+        self.valid = self.valid.astype(index_dtype(25 * b))
+        self.slot = inv[:nv].astype(it)
         self.diag_slot = inv[nv:nv + self.ndof]
         self.extra_slot = inv[nv + self.ndof:]
-        self.indptr = np.concatenate([[0], np.cumsum(np.bincount(self.rows, minlength=self.ndof))])
+        self.indptr = np.concatenate([[0], np.cumsum(np.bincount(uniq // self.ndof, minlength=self.ndof))])
+
+    @property
+    def rows(self) -> np.ndarray:
+        """The row of each entry (from ``indptr``; not kept: only COO preallocation reads it)."""
+        return np.repeat(np.arange(self.ndof, dtype=np.int64), np.diff(self.indptr))
 
     @classmethod
     def from_bonds(cls, bi, bj, edof, gdof, ldof, ndof, extra=None):
@@ -67,12 +79,12 @@ class Pattern:
         extra = np.zeros((0, 2), np.int64) if extra is None else np.asarray(extra, np.int64).reshape(-1, 2)
         g = _NodeGraph(bi, bj, gdof, ndof, ldof)
         has_l, lcols = g.period_columns(edof, extra)
-        self.indptr, self.rows, self.cols = g.layout(has_l, lcols)
+        self.indptr, self.cols = g.layout(has_l, lcols)
         self.nnz = int(self.indptr[-1])
         self.valid, self.slot = g.element_slots(edof, self.indptr, lcols)
         self.diag_slot = g.diagonal_slots(self.indptr)
         if len(extra):
-            key = self.rows * ndof + self.cols
+            key = self.rows * ndof + self.cols.astype(np.int64)
             self.extra_slot = np.searchsorted(key, extra[:, 0] * ndof + extra[:, 1])
         else:
             self.extra_slot = np.zeros(0, np.int64)
@@ -85,7 +97,7 @@ class Pattern:
         a, z = int(self.indptr[lo]), int(self.indptr[hi])
         p.ndof, p.edof = self.ndof, self.edof
         p.indptr = self.indptr[lo:hi + 1] - a
-        p.cols, p.rows = self.cols[a:z], self.rows[a:z]
+        p.cols = self.cols[a:z]
         p.nnz = z - a
         keep = (self.slot >= a) & (self.slot < z)
         p.valid, p.slot = self.valid[keep], self.slot[keep] - a
@@ -93,6 +105,33 @@ class Pattern:
         ek = (self.extra_slot >= a) & (self.extra_slot < z)
         p.extra_slot = self.extra_slot[ek] - a
         return p
+
+    def component_map(self, shift):
+        """How each element entry in the matrix is made from its bond's three stiffness
+        components (kxx, kxy, kyy) (element.TANGENT_*): (``take`` into the (b, 3)
+        components, ``coef`` = sign × shift^power ∈ {−1, 0, 1}, int8). With them the
+        Jacobian needs (b, 3) numbers per bond instead of the (b, 5, 5) tangents."""
+        from .element import TANGENT_COMPONENT, TANGENT_POWER, TANGENT_SIGN
+
+        # (small integer types throughout: the maps have ~55 entries per particle)
+        row, e = np.divmod(self.valid.astype(index_dtype(3 * (len(self.edof) + 1)), copy=False), 25)
+        e = e.astype(np.int8)
+        take = row * 3
+        take += TANGENT_COMPONENT.astype(np.int8)[e]
+        s = np.asarray(shift).astype(np.int8)[row]
+        del row
+        pw = TANGENT_POWER.astype(np.int8)[e]
+        coef = TANGENT_SIGN.astype(np.int8)[e]
+        coef[pw == 1] *= s[pw == 1]
+        coef[pw == 2] *= s[pw == 2] * s[pw == 2]
+        return take, coef
+
+    def assemble_components(self, k, take, coef, extra_values=None, diag_shift=0.0) -> np.ndarray:
+        """CSR values from the stiffness components ``k`` (b, 3) of the bonds and a
+        :meth:`component_map`: the same numbers as :meth:`values` of their tangents."""
+        w = k.reshape(-1).take(take)
+        w *= coef
+        return self.assemble(w, extra_values, diag_shift)
 
     def values(self, ke: np.ndarray, extra_values=None, diag_shift=0.0) -> np.ndarray:
         """CSR value array from element tangents ``ke`` (b, 5, 5)."""
@@ -130,12 +169,14 @@ class _NodeGraph:
         pj = np.concatenate([bj, bi, self.nodes])
         uniq, self.inv = np.unique(pi * n + pj, return_inverse=True)
         self.nr, self.nc = uniq // n, uniq % n
-        self.nptr = np.concatenate([[0], np.cumsum(np.bincount(self.nr, minlength=n))])
+        # the layout's indices in int32 where they fit (bounded by the matrix's entries)
+        self.it = it = index_dtype(8 * len(uniq) + 2 * ndof)
+        self.nptr = np.concatenate([[0], np.cumsum(np.bincount(self.nr, minlength=n))]).astype(it)
         self.w = self.nv[self.nc]                                  # DOF columns of each node entry
-        self.cw = np.concatenate([[0], np.cumsum(self.w)])
+        self.cw = np.concatenate([[0], np.cumsum(self.w)]).astype(it)
         self.off = self.cw[:-1] - self.cw[self.nptr[self.nr]]      # first column of the entry in its row
         self.width = self.cw[self.nptr[1:]] - self.cw[self.nptr[:-1]]  # particle columns of each node row
-        self.node_of = np.full(ndof, -1, np.int64)
+        self.node_of = np.full(ndof, -1, it)
         for c in (0, 1):
             ok = gdof[:, c] >= 0
             self.node_of[gdof[ok, c]] = np.flatnonzero(ok)
@@ -160,11 +201,12 @@ class _NodeGraph:
         return has_l, lcols
 
     def layout(self, has_l, lcols):
-        """(indptr, rows, cols) of the CSR pattern: each DOF row holds the particle columns
-        of its node row, then the period's."""
+        """(indptr, cols) of the CSR pattern: each DOF row holds the particle columns of
+        its node row, then the period's (columns in :func:`index_dtype`)."""
         gdof, nc, w, cw, ldof, ndof = self.gdof, self.nc, self.w, self.cw, self.ldof, self.ndof
         first = np.where(self.has0[nc], gdof[nc, 0], gdof[nc, 1])
-        cn = np.empty(int(cw[-1]), np.int64)                       # the columns of every node entry
+        it = self.it
+        cn = np.empty(int(cw[-1]), it)                             # the columns of every node entry
         cn[cw[:-1][w >= 1]] = first[w >= 1]
         cn[cw[:-1][w == 2] + 1] = gdof[nc[w == 2], 1]
         lens = np.empty(ndof, np.int64)
@@ -173,9 +215,9 @@ class _NodeGraph:
             lens[ldof] = len(lcols) + 1
         indptr = np.concatenate([[0], np.cumsum(lens)])
         nnz = int(indptr[-1])
-        rows = np.repeat(np.arange(ndof, dtype=np.int64), lens)
-        t = np.arange(nnz, dtype=np.int64) - indptr[rows]
-        cols = np.empty(nnz, np.int64)
+        rows = np.repeat(np.arange(ndof, dtype=it), lens)
+        t = np.arange(nnz, dtype=it) - indptr.astype(it)[rows]
+        cols = np.empty(nnz, it)
         pe = slice(0, int(indptr[self.nfree]))
         rp = self.prow[rows[pe]]
         tp = t[pe]
@@ -183,7 +225,7 @@ class _NodeGraph:
         cols[pe] = np.where(tp < self.width[rp], cn[np.minimum(src, len(cn) - 1)] if len(cn) else 0, ldof)
         if ldof >= 0:
             cols[indptr[ldof]:] = np.concatenate([lcols, [ldof]])
-        return indptr, rows, cols
+        return indptr, cols
 
     def element_slots(self, edof, indptr, lcols):
         """(valid, slot): the flat indices of the element entries (b, 5, 5) that land in
@@ -193,19 +235,21 @@ class _NodeGraph:
         e_ij, e_ji = inv[:b], inv[b:2 * b]
         self.e_pp = e_pp = np.full(self.n, -1, np.int64)
         e_pp[self.nodes] = inv[2 * b:]
+        it = self.it                                               # slots, and the offsets within rows
         off4 = self.off[np.stack([e_pp[bi], e_ij, e_ji, e_pp[bj]], axis=1)].reshape(b, 2, 2)
         off4 = np.repeat(np.repeat(off4, 2, axis=1), 2, axis=2)
-        cshift = np.zeros((b, 4), np.int64)
+        cshift = np.zeros((b, 4), it)
         cshift[:, 1] = self.has0[bi]
         cshift[:, 3] = self.has0[bj]
-        S = np.empty((b, 5, 5), np.int64)
+        indptr = indptr.astype(it)
+        S = np.empty((b, 5, 5), it)
         S[:, :4, :4] = indptr[edof[:, :4]][:, :, None] + off4 + cshift[:, None, :]
         S[:, :4, 4] = indptr[edof[:, :4] + 1] - 1        # period column: last in the row
         if ldof >= 0:
             S[:, 4, :4] = indptr[ldof] + np.searchsorted(lcols, edof[:, :4])
             S[:, 4, 4] = indptr[ldof + 1] - 1
         ve = edof >= 0
-        valid = np.flatnonzero((ve[:, :, None] & ve[:, None, :]).ravel())
+        valid = np.flatnonzero((ve[:, :, None] & ve[:, None, :]).ravel()).astype(index_dtype(25 * b))
         return valid, S.reshape(-1)[valid]
 
     def diagonal_slots(self, indptr):
@@ -230,7 +274,7 @@ class PetscMatrix:
         self.pattern = pattern
         it = PETSc.IntType
         self._indptr = pattern.indptr.astype(it)
-        self._indices = pattern.cols.astype(it)
+        self._indices = pattern.cols.astype(it, copy=False)   # (PETSc copies the pattern it is given)
         n = pattern.ndof
         if local_rows is not None:
             # distributed: local CSR rows, global columns (setValuesCSR adds the row offset)

@@ -24,9 +24,9 @@ from __future__ import annotations
 import numpy as np
 
 from ._petsc import event
-from .assembly import Pattern
+from .assembly import Pattern, index_dtype
 from .dofs import build_dofmap
-from .element import axial_force, element_forces, element_tangents, energy, geometry
+from .element import axial_force, element_forces, element_tangents, energy, geometry, stiffness_components
 
 # Newton's absolute tolerance on |R|_2 (c0) at paper size; see TrussProblem.atol
 SNES_ATOL = 1e-12
@@ -80,7 +80,7 @@ class TrussProblem:
         self.bs, self.bd0 = bonds.shift[ab], bonds.d0[ab]
         g = dm.gdof
         self.edof = np.column_stack([g[self.bi, 0], g[self.bi, 1], g[self.bj, 0], g[self.bj, 1],
-                                     np.where(self.bs != 0, dm.ldof, -1)])
+                                     np.where(self.bs != 0, dm.ldof, -1)]).astype(index_dtype(dm.ndof))
         self.top = specimen.top
         self.ntop = len(self.top)
         self.top_ydof = g[self.top, 1]
@@ -119,9 +119,10 @@ class TrussProblem:
             self.pattern = full.restrict(self.lo, self.hi)
         lb = self.local
         self.lbi, self.lbj, self.lbs, self.lbd0 = self.bi[lb], self.bj[lb], self.bs[lb], self.bd0[lb]
+        self._take, self._coef = self.pattern.component_map(self.lbs)
         flat = self.edof[lb].reshape(-1)
-        self._fvalid = np.flatnonzero((flat >= self.lo) & (flat < self.hi))
-        self._fdofs = flat[self._fvalid] - self.lo
+        self._fvalid = np.flatnonzero((flat >= self.lo) & (flat < self.hi)).astype(index_dtype(len(flat)))
+        self._fdofs = (flat[self._fvalid] - self.lo).astype(index_dtype(self.hi - self.lo))
         ty = self.load_dofs
         self._lty = ty[(ty >= self.lo) & (ty < self.hi)] - self.lo
         if part is not None:
@@ -188,11 +189,12 @@ class TrussProblem:
 
     def _tangents(self, x, period, sigma, frozen_load=False):
         d, n, f = self._local_bond_state(x, period)
-        ke = element_tangents(n, d, self.lbd0, f, self.lbs, self.c0)
-        extra = None
-        if len(self.pattern.extra_slot):
-            extra = np.full(len(self.pattern.extra_slot), 0.0 if frozen_load else -sigma / self.ntop)
-        return ke, extra
+        return element_tangents(n, d, self.lbd0, f, self.lbs, self.c0), self._extra(sigma, frozen_load)
+
+    def _extra(self, sigma, frozen_load):
+        if not len(self.pattern.extra_slot):
+            return None
+        return np.full(len(self.pattern.extra_slot), 0.0 if frozen_load else -sigma / self.ntop)
 
     def tangents(self, q, sigma, frozen_load=False):
         """Element tangents (b, 5, 5) of this process's bonds at q and the values of the
@@ -206,10 +208,12 @@ class TrussProblem:
         frozen_load : leave out the load coupling dR/dL = −σ/n_top (F = σL held fixed)
         diag_shift  : added to every diagonal entry
         """
-        with event("kernels"):
-            ke, extra = self._tangents(x, period, sigma, frozen_load)
+        with event("kernels"):   # each bond's three stiffness components, not its (5, 5) tangent
+            d, n, f = self._local_bond_state(x, period)
+            k = np.column_stack(stiffness_components(n[:, 0], n[:, 1], d, self.lbd0, f, self.c0))
         with event("assembly"):
-            return self.pattern.values(ke, extra, diag_shift)
+            return self.pattern.assemble_components(k, self._take, self._coef, self._extra(sigma, frozen_load),
+                                                    diag_shift)
 
     # -- full vectors (the same on every process) ----------------------------------------
     def residual(self, q, sigma) -> np.ndarray:

@@ -189,10 +189,8 @@ class BatchArrays:
             c0 = self.c0[lane]
             k = np.zeros((len(pp), 3))
             k[on] = np.column_stack(stiffness_components(nx[b], ny[b], dd, dd0, axial_force(dd, dd0, c0), c0))
-            w = k.reshape(-1).take(solver.take)
-            w *= solver.coef
         with event("assembly"):
             extra = None
             if len(solver.pattern.extra_slot):
                 extra = np.full(len(solver.pattern.extra_slot), -sigma / solver.ntop)
-            return solver.pattern.assemble(w, extra)
+            return solver.pattern.assemble_components(k, solver.take, solver.coef, extra)

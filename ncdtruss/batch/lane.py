@@ -16,7 +16,6 @@ from .._petsc import get_petsc
 from ..assembly import Pattern
 from ..bonds import Bonds, pair_keys, pairs_within
 from ..dofs import build_dofmap
-from ..element import TANGENT_COMPONENT, TANGENT_POWER, TANGENT_SIGN
 
 SKIN = 0.2          # of R: the Verlet skin of the pair set
 
@@ -105,18 +104,8 @@ class LaneSolver:
         self.pattern = Pattern.from_bonds(pairs.i[pp], pairs.j[pp], self.edof[pp], g, dm.ldof, dm.ndof, extra)
         self.ndof = dm.ndof
         self.ntop = len(top)
-        self._entries(pairs.s[pp])
+        self.take, self.coef = self.pattern.component_map(pairs.s[pp])
         self._petsc()
-
-    def _entries(self, shift):
-        """How each element entry of the pattern is made from its pair's stiffness
-        components (kxx, kxy, kyy) (element.TANGENT_*): ``take`` into the (pairs, 3)
-        components, times ``coef`` = sign × shift^power."""
-        v = self.pattern.valid
-        e, row = v % 25, v // 25
-        self.take = row * 3 + TANGENT_COMPONENT[e]
-        s, pw = shift[row].astype(float), TANGENT_POWER[e]
-        self.coef = TANGENT_SIGN[e] * np.where(pw == 0, 1.0, np.where(pw == 1, s, s * s))
 
     def _petsc(self):
         PETSc = get_petsc()
