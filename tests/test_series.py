@@ -299,3 +299,224 @@ def test_a_restarted_run_continues_the_series(tmp_path):
             assert m.field_data["sigma22"][0] == res.records["sigma22"][k]
             assert m.n_cells == res.records["bonds"][k] + int((rec.states[k]["bonds"].shift != 0).sum())
     assert len(os.listdir(os.path.join(out, "vtu"))) == last + 1
+
+
+# -- the files themselves: compressed appended VTU, pieces, collections ----------------------
+
+def deformed_frame(nx=40, ny=40, part=None, state=7):
+    """The drawing of a generated specimen strained and shaken (every field, nonzero forces)."""
+    from ncdtruss import generate, initial_bonds, interaction_radius
+
+    sp = generate(nx, ny, 0.5, seed=5)
+    bonds = initial_bonds(sp.positions, sp.period0, interaction_radius(1.1, 1, 1))
+    rng = np.random.default_rng(2)
+    x = sp.positions * [1.002, 0.997] + rng.normal(0, 1e-3, sp.positions.shape)
+    bonds.born[:] = rng.integers(0, 40, len(bonds))
+    keys = bonds.keys(sp.n)[rng.random(len(bonds)) < 0.05]
+    row = dict(state=state, load=-0.0123456789012345, sigma22=0.2, sigma22_norm=0.3, eps11=1e-3, eps22=-2e-3,
+               L=sp.period0 * 1.002, H=float(ny))
+    return network_frame(x, sp.period0 * 1.002, bonds, sp.positions, sp.bottom, sp.top, 1.3, SERIES_FIELDS,
+                         keys, row, part=part), sp.n
+
+
+def decode_vtu(path):
+    """Read a compressed appended VTU by hand, after VTK's XML format documentation: every
+    array's header [blocks, block size, last partial block size, compressed sizes] (UInt64)
+    is checked against its blocks; returns {name: (element attributes, raw bytes)}."""
+    import zlib
+
+    raw = open(path, "rb").read()
+    cut = raw.index(b'<AppendedData encoding="raw">')
+    data = raw.index(b"_", cut) + 1
+    root = ET.fromstring(raw[:cut] + b"</VTKFile>")
+    assert root.get("compressor") == "vtkZLibDataCompressor" and root.get("header_type") == "UInt64"
+    out, ends = {}, []
+    for el in root.iter("DataArray"):
+        if el.get("format") != "appended":
+            continue
+        at = data + int(el.get("offset"))
+        nblocks, block, last = np.frombuffer(raw, np.uint64, 3, at).astype(int)
+        sizes = np.frombuffer(raw, np.uint64, nblocks, at + 24).astype(int)
+        assert block == 32768
+        at += 24 + 8 * nblocks
+        blocks = []
+        for k, c in enumerate(sizes):
+            blocks.append(zlib.decompress(raw[at:at + c]))
+            at += c
+            full = k < nblocks - 1 or last == 0
+            assert len(blocks[-1]) == (block if full else last)
+        ends.append(at)
+        out[el.get("Name")] = (el.attrib, b"".join(blocks))
+    assert raw[max(ends):] == b"\n</AppendedData>\n</VTKFile>\n"      # nothing between or after the arrays
+    return out, root
+
+
+def test_vtu_arrays_decompress_to_the_frame_exactly(tmp_path):
+    from ncdtruss.io.vtkxml import write_vtu
+
+    fr, n = deformed_frame()
+    path = str(tmp_path / "s.vtu")
+    size = write_vtu(path, fr.points, fr.cells, fr.point_data, fr.cell_data, fr.field_data)
+    assert size == os.path.getsize(path)
+    arrays, root = decode_vtu(path)
+    assert arrays["Points"][1] == fr.points.tobytes()
+    assert arrays["connectivity"][1] == fr.cells.astype(np.int64).tobytes()
+    assert arrays["offsets"][1] == (2 * np.arange(1, len(fr.cells) + 1)).astype(np.int64).tobytes()
+    assert arrays["types"][1] == np.full(len(fr.cells), 3, np.uint8).tobytes()
+    for k, v in {**fr.point_data, **fr.cell_data}.items():
+        attrib, data = arrays[k]
+        assert data == v.tobytes(), k
+        assert attrib["NumberOfComponents"] == str(v.shape[1] if v.ndim == 2 else 1)
+    assert len(arrays["connectivity"][1]) > 2 * 32768           # several blocks, the last one partial
+    # the arrays lie in the appended section in the reverse of their XML order (what
+    # meshio's reader needs to find each by its offset; vtkxml.vtu_chunks)
+    at = [int(el.get("offset")) for el in root.iter("DataArray") if el.get("format") == "appended"]
+    assert at[-1] == 0 and all(a > b for a, b in zip(at, at[1:]))
+    fd = {el.get("Name"): el.text for el in root.find("UnstructuredGrid/FieldData")}
+    assert fd["load"] == "-0.0123456789012345" and fd["state"] == "7"
+    # ... and what VTK (pyvista) and meshio read is the frame, bit for bit
+    m = pv.read(path)
+    assert np.array_equal(m.points, fr.points) and np.array_equal(m.cells_dict[pv.CellType.LINE], fr.cells)
+    for k, v in fr.point_data.items():
+        assert np.array_equal(m.point_data[k], v), k
+    for k, v in fr.cell_data.items():
+        assert np.array_equal(m.cell_data[k], v), k
+    assert {k: m.field_data[k][0] for k in m.field_data.keys()} == fr.field_data
+    import meshio
+
+    mm = meshio.read(path)
+    assert np.array_equal(mm.points, fr.points) and np.array_equal(mm.cells[0].data, fr.cells)
+    assert np.array_equal(mm.cell_data["axial_force"][0].reshape(-1), fr.cell_data["axial_force"])
+    assert mm.field_data["load"][0] == fr.field_data["load"]
+
+
+def test_noise_is_stored_and_structure_compressed(tmp_path):
+    """Random float64 (like a bond force's mantissas) does not shrink at zlib level 1 and is
+    stored (level 0, zlib's stored blocks: 11 bytes per 32 kB block); integers of few
+    values compress by orders of magnitude. Both come back exactly."""
+    from ncdtruss.io.vtkxml import write_vtu
+
+    rng = np.random.default_rng(0)
+    noise, flags = rng.random(20000), rng.integers(0, 2, 20000).astype(np.int32)
+    path = str(tmp_path / "n.vtu")
+    write_vtu(path, np.zeros((20000, 3)), np.zeros((0, 2), np.int64), {"noise": noise, "flags": flags}, {})
+    raw = open(path, "rb").read()
+    arrays, root = decode_vtu(path)
+    assert arrays["noise"][1] == noise.tobytes() and arrays["flags"][1] == flags.tobytes()
+    data = raw.index(b"_", raw.index(b"<AppendedData")) + 1
+    el = {e.get("Name"): e for e in root.iter("DataArray")}
+    sizes = {}
+    for k in ("noise", "flags"):
+        at = data + int(el[k].get("offset"))
+        nb = int(np.frombuffer(raw, np.uint64, 1, at)[0])
+        sizes[k] = np.frombuffer(raw, np.uint64, nb, at + 24).astype(int)
+    assert len(sizes["noise"]) == 5 and (sizes["noise"][:-1] == 32768 + 11).all()
+    assert sizes["flags"].sum() < flags.nbytes / 6
+    m = pv.read(path)
+    assert m.n_cells == 0 and np.array_equal(m.point_data["noise"], noise)
+
+
+def wchar():
+    """Bytes this process has passed to write(2) and its kind, as the kernel counts them."""
+    with open("/proc/self/io") as f:
+        for line in f:
+            if line.startswith("wchar:"):
+                return int(line.split()[1])
+
+
+def as_state(frame, k):
+    from dataclasses import replace
+
+    return replace(frame, state=k, time=float(k), field_data={**frame.field_data, "state": k})
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/io"), reason="needs Linux's /proc/self/io")
+def test_a_state_costs_the_same_bytes_whatever_came_before(tmp_path):
+    """300 states of one drawing: every add writes the state's file and one collection entry
+    with the closing tags (the same number of bytes each time: the kernel's count of bytes
+    written), and the collection parses after each add with every state so far."""
+    from ncdtruss.io.series import PVD_TAIL, VtuSeries, XdmfSeries
+
+    fr, _ = deformed_frame(8, 8)
+    os.makedirs(tmp_path / "vtu")
+    vtu, xdmf = VtuSeries(str(tmp_path)), XdmfSeries(str(tmp_path))
+    cost = {"vtu": [], "xdmf": []}
+    for k in range(100, 400):
+        for name, sink in (("vtu", vtu), ("xdmf", xdmf)):
+            before = wchar()
+            sink.add(as_state(fr, k))
+            cost[name].append(wchar() - before)
+        if k % 50 == 0 or k == 399:
+            ds = ET.parse(tmp_path / "network.pvd").getroot().findall("Collection/DataSet")
+            assert [int(float(d.get("timestep"))) for d in ds] == list(range(100, k + 1))
+            grids = ET.parse(tmp_path / "network.xdmf").getroot().findall("Domain/Grid/Grid")
+            assert len(grids) == k - 99
+    entry = len(f'<DataSet timestep="100.0" group="" part="0" file="vtu/network_000100.vtu"/>\n')
+    vtu_bytes = os.path.getsize(tmp_path / "vtu" / "network_000200.vtu")
+    assert set(cost["vtu"][1:]) == {vtu_bytes + entry + len(PVD_TAIL)}    # the first one also wrote the head
+    # the HDF5 file's own bookkeeping grows slowly with its groups (HDF5's B-trees); the
+    # XDMF text rewritten whole would be ~1000 kB per add by the end, not ~40 kB
+    c = np.array(cost["xdmf"])
+    assert np.median(c[-50:]) < 1.25 * np.median(c[:50])
+    read = read_xdmf(str(tmp_path / "network.xdmf"))
+    assert sorted(read) == list(range(100, 400))
+    assert np.array_equal(read[399].points, fr.points)
+
+
+def test_collection_entry_and_tail_overwrite_only_the_tail(tmp_path):
+    from ncdtruss.io.series import Collection
+
+    c = Collection(str(tmp_path / "c.xml"), "<a>\n", "</a>\n")
+    assert c.add("<b k='1'/>") == len("<b k='1'/>\n</a>\n")
+    c.add("<b k='2'/>")
+    assert (tmp_path / "c.xml").read_text() == "<a>\n<b k='1'/>\n<b k='2'/>\n</a>\n"
+    c.reset(["<b k='1'/>"])                      # a restart keeps the entries before it
+    c.add("<b k='3'/>")
+    assert (tmp_path / "c.xml").read_text() == "<a>\n<b k='1'/>\n<b k='3'/>\n</a>\n"
+
+
+class FakeRanks:
+    """Rank ``rank`` of ``size`` in one process (the barrier is the caller's order)."""
+
+    def __init__(self, rank, size):
+        self.rank, self.size = rank, size
+
+    def barrier(self):
+        pass
+
+
+def test_pieces_put_back_together_are_the_serial_state(tmp_path):
+    """A state written in 3 pieces (as 3 ranks would: the others first, rank 0 last, which
+    writes the .pvtu): each piece holds its particles and the bonds whose first particle
+    it owns; VTK reads the .pvtu as the union, and Series.read / read_state put it back
+    into the serial layout, bit for bit."""
+    from ncdtruss.io.mesh import read_state
+    from ncdtruss.io.series import Series, VtuSeries, piece_range
+
+    whole, n = deformed_frame()
+    os.makedirs(tmp_path / "vtu")
+    for rank in (1, 2, 0):
+        piece, _ = deformed_frame(part=piece_range(n, rank, 3))
+        lo, hi = piece_range(n, rank, 3)
+        assert np.array_equal(piece.point_ids[piece.owned & (piece.point_ids < n)], np.arange(lo, hi))
+        assert ((piece.cell_data["bond_i"] >= lo) & (piece.cell_data["bond_i"] < hi)).all()
+        VtuSeries(str(tmp_path), FakeRanks(rank, 3)).add(piece)
+    assert sorted(os.listdir(tmp_path / "vtu")) == ["network_000007.pvtu"] + [f"network_000007_p{k}.vtu" for k in range(3)]
+    union = pv.read(str(tmp_path / "vtu" / "network_000007.pvtu"))
+    own = np.asarray(union.point_data["vtkGhostType"]) == 0
+    gid = np.asarray(union.point_data["global_point_id"])
+    assert own.sum() == len(whole.points) and np.array_equal(np.sort(gid[own]), np.arange(len(whole.points)))
+    assert np.array_equal(np.asarray(union.points), whole.points[gid])     # copies sit where the particle is
+    assert union.n_cells == len(whole.cells) and union.field_data["load"][0] == whole.field_data["load"]
+    mesh = Series(str(tmp_path / "network.pvd")).read(7)
+    assert np.array_equal(mesh.points, whole.points)
+    assert np.array_equal(mesh.cells_dict[pv.CellType.LINE], whole.cells)
+    assert set(mesh.point_data.keys()) == set(whole.point_data) and set(mesh.cell_data.keys()) == set(whole.cell_data)
+    for k, v in {**whole.point_data, **whole.cell_data}.items():
+        got = mesh.point_data[k] if k in whole.point_data else mesh.cell_data[k]
+        assert np.array_equal(got, v) and np.asarray(got).dtype == v.dtype, k
+    net = read_state(str(tmp_path), 7)
+    keys = pair_keys(net.i, net.j, net.shift, n)
+    cd = whole.cell_data
+    assert np.array_equal(np.sort(keys), np.unique(pair_keys(cd["bond_i"], cd["bond_j"], cd["bond_shift"], n)))
+    assert np.array_equal(net.positions, whole.points[:n, :2]) and net.period == whole.field_data["L"]

@@ -143,13 +143,16 @@ def main(args, petsc_args):
     from ..execute import execute
 
     # under mpiexec the specimen is distributed over the processes (ncdtruss.distributed);
-    # rank 0 alone writes files and prints
+    # rank 0 alone writes files and prints, but for the time series' VTU pieces, which
+    # every rank writes (its own particles: ncdtruss.io.series)
+    from ..io.series import observers_for
+
     world = PETSc.COMM_WORLD
     comm = world if world.getSize() > 1 else None
     root = world.getRank() == 0
     check_output_dir(outdir, args)
     check_options()
-    observers = make_observers(cfg, args) if root else []
+    observers = make_observers(cfg, args) if root else observers_for(cfg, outdir)
     run = restore(args.restart, observers, comm=comm) if args.restart else Run(cfg, observers=observers, comm=comm)
     if root and not args.quiet:
         _say_series_size(cfg, run)

@@ -37,13 +37,21 @@ def atomic_write(path: str, text: str) -> None:
 def atomic_write_bytes(path: str, data: bytes) -> None:
     """Write ``data`` to a temporary file next to ``path``, fsync it, rename it over
     ``path``; temporaries of ``path`` left by a process killed inside a write are removed."""
+    atomic_write_chunks(path, [data])
+
+
+def atomic_write_chunks(path: str, chunks, tidy: bool = True) -> None:
+    """:func:`atomic_write_bytes` of the concatenation of ``chunks`` (bytes-like), written
+    one after the other (no joined copy of a large file in memory). ``tidy=False`` leaves
+    the directory's stale temporaries alone (no listing of it: a caller that writes many
+    files into one directory removes them once, with :func:`remove_stale_temporaries`)."""
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
     prefix = "." + os.path.basename(path) + "."
     fd, tmp = tempfile.mkstemp(dir=d, prefix=prefix, suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
+            fh.writelines(chunks)
             fh.flush()
             os.fsync(fh.fileno())
         os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the file the usual mode
@@ -52,7 +60,8 @@ def atomic_write_bytes(path: str, data: bytes) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
-    remove_stale_temporaries(d, prefix)
+    if tidy:
+        remove_stale_temporaries(d, prefix)
 
 
 def remove_stale_temporaries(directory: str, prefix: str = ".") -> list:

@@ -57,9 +57,11 @@ an InputError and its file is removed. Formats that pass: .vtu, .vtk, .xdmf, .ms
 4.1), and with meshio 5.3 also .med, .dat (Tecplot), .hmf.
 
 For a run's time series, :func:`read_state` reads one written state (``network.pvd`` and
-its VTU files through meshio; a run that wrote only ``network.xdmf`` is read here with
-h5py, since meshio's XDMF reader takes neither per-state meshes nor grid-centred
-attributes) and :func:`export_state` writes it in another format (``ncdtruss export``).
+its VTU files through meshio; a state written in pieces under MPI, a ``.pvtu``, put back
+together by :func:`ncdtruss.io.series.pvtu_arrays`; a run that wrote only
+``network.xdmf`` read here with h5py, since meshio's XDMF reader takes neither per-state
+meshes nor grid-centred attributes) and :func:`export_state` writes it in another format
+(``ncdtruss export``).
 """
 from __future__ import annotations
 
@@ -1016,6 +1018,18 @@ def _xdmf_mesh(xdmf_path, grid):
                        cell_data=cd, field_data=fd)
 
 
+def _pvtu_mesh(path):
+    """A state written in pieces under MPI (``vtu/network_SSSSSS.pvtu``) as one meshio.Mesh
+    in the serial layout (:func:`ncdtruss.io.series.pvtu_arrays`; meshio reads no .pvtu)."""
+    import meshio
+
+    from .series import pvtu_arrays
+
+    points, cells, pd, cd, fd = pvtu_arrays(path)
+    return meshio.Mesh(points, [("line", cells)], point_data=pd, cell_data={k: [v] for k, v in cd.items()},
+                       field_data=fd)
+
+
 def read_state(run_dir, state="last", *, row_tol=None) -> Network:
     """State ``state`` ('last', 'first' or a state index) of the time series a run wrote
     (``network.pvd`` and its ``vtu/network_SSSSSS.vtu``, else ``network.xdmf`` + ``network.h5``),
@@ -1026,6 +1040,8 @@ def read_state(run_dir, state="last", *, row_tol=None) -> Network:
     if isinstance(src, str):
         if not os.path.isfile(src):
             raise InputError(f"{path}: state {k} is listed but its file {src} is missing")
+        if src.endswith(".pvtu"):
+            return network_from_mesh(_pvtu_mesh(src), name=src, row_tol=row_tol, isolated="keep")
         return read_network(src, row_tol=row_tol, isolated="keep")
     return network_from_mesh(_xdmf_mesh(path, src), name=f"{path} (state {k})", row_tol=row_tol,
                              isolated="keep")

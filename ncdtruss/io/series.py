@@ -1,15 +1,34 @@
-"""Time series of the bond network for ParaView: VTU + PVD and XDMF + HDF5 (issue 4).
+"""Time series of the bond network for ParaView: VTU + PVD and XDMF + HDF5 (issues 4, 13).
 
 Each written equilibrium state is one unstructured grid: the particles are its points
 and the bonds its line cells (VTK_LINE, two nodes each). The bond set changes at every
 update, so every state carries its own points and cells:
 
 * **VTU/PVD** — ``vtu/network_SSSSSS.vtu`` per state, listed with their time in
-  ``network.pvd``;
+  ``network.pvd``. Each is a zlib-compressed VTU with its arrays in the appended raw
+  section, as VTK's own writer makes it (:mod:`ncdtruss.io.vtkxml`), the field data inline;
 * **XDMF** — ``network.xdmf``, a ``Collection``/``Temporal`` grid whose every member has
   its own ``Geometry`` and ``Topology`` (``Polyline``, ``NodesPerElement="2"``), heavy
   data in ``network.h5`` (one group per state). meshio's XDMF ``TimeSeriesWriter``
   shares one mesh over all steps, so the collection is written here.
+
+``network.pvd`` and ``network.xdmf`` grow by one entry per state: the entry and the
+closing tags are written over the old closing tags (:class:`Collection`), so a state
+costs the same whatever the number of states before it, and after every state the file
+is whole (an interrupted run leaves a series that opens).
+
+Under MPI (``mpiexec -n P ncdtruss run``) the state is replicated on every rank, and each
+rank writes its **piece** of the VTU state, ParaView's parallel convention:
+``vtu/network_SSSSSS_pK.vtu`` (rank K) and ``vtu/network_SSSSSS.pvtu`` (rank 0, written
+once every piece is complete), which lists the pieces and declares their arrays;
+``network.pvd`` lists the ``.pvtu``. Piece K holds the particles of :func:`piece_range`
+(contiguous particle index ranges, i.e. horizontal strips) and the bonds whose first
+particle I is among them, with the points they reach: the ghost points of its seam bonds
+and copies of the other pieces' particles at the far end of a bond (flagged with VTK's
+``vtkGhostType`` = 1, a duplicate point). Each piece point and cell also carries
+``global_point_id`` / ``global_cell_id`` (VTK's ``GlobalIds``), its index in the serial
+layout below, so :func:`read_pvtu` puts the pieces back together as the serial run's
+grid. The XDMF is written by rank 0 alone (:class:`XdmfSeries`).
 
 The "time" of both collections is the state index (monotone); the load goes back on
 unloading, so it is a field-data value of each state together with σ22, ε11, ε22, L.
@@ -39,19 +58,19 @@ bottom row, 2 top row), ``net_force`` (force of the bonds on the particle, c0); 
 """
 from __future__ import annotations
 
-import base64
-import glob
 import os
-import sys
+import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..bonds import pair_keys
 from ..config import SERIES_FIELDS, SERIES_FORMATS
 from ..element import axial_force, geometry
 from ..errors import InputError
-from .files import atomic_write
+from .files import atomic_write, atomic_write_bytes, remove_stale_temporaries
+from .vtkxml import pvtu_text, write_vtu
 
 POINT_FIELDS = ("displacement", "particle_id", "boundary", "net_force")
 CELL_FIELDS = ("axial_force", "strain", "d0", "born", "attached")
@@ -67,7 +86,12 @@ H5_NAME = "network.h5"
 
 @dataclass
 class Frame:
-    """One state's drawing: points (p, 3), line cells (c, 2), and their data."""
+    """One state's drawing: points (p, 3), line cells (c, 2), and their data.
+
+    A piece of the drawing (a rank's part under MPI, :func:`network_frame` with ``part``)
+    also has ``point_ids`` and ``cell_ids``, the index of each of its points and cells in
+    the whole drawing, and ``owned``, False for a point that copies a particle another
+    piece holds (the far end of a bond to it); they are None for the whole drawing."""
 
     state: int
     time: float
@@ -76,10 +100,53 @@ class Frame:
     point_data: dict = field(default_factory=dict)
     cell_data: dict = field(default_factory=dict)
     field_data: dict = field(default_factory=dict)
+    point_ids: np.ndarray | None = None
+    cell_ids: np.ndarray | None = None
+    owned: np.ndarray | None = None
+
+
+def piece_range(n, rank, size):
+    """The particles [lo, hi) of piece ``rank`` of ``size``: contiguous index ranges of
+    equal length. Particles are numbered row by row, so a piece is a horizontal strip, as
+    the DOF rows of the solve (:class:`~ncdtruss.distributed.Partition`) are; unlike those
+    the ranges do not move when particles leave or join the solve (rattlers), so a particle
+    stays in the same piece file over the whole series."""
+    return rank * n // size, (rank + 1) * n // size
+
+
+def _layout(n, bonds, part):
+    """The points and cells of the drawing (module docstring) a piece holds: (point ids,
+    cell ids, cells in the piece's point numbering, owned mask or None). ``part`` = (lo,
+    hi): the bonds whose first particle I is in [lo, hi) (a seam bond with both its
+    segments), the particles [lo, hi) and every point those cells reach; None: all."""
+    b = len(bonds)
+    is_seam = bonds.shift != 0
+    seam = np.flatnonzero(is_seam)
+    m = len(seam)
+    if part is None:
+        kb, ks = np.arange(b), np.arange(m)
+    else:
+        lo, hi = part
+        kb = np.flatnonzero((bonds.i >= lo) & (bonds.i < hi))
+        ks = np.flatnonzero((bonds.i[seam] >= lo) & (bonds.i[seam] < hi))
+    far = bonds.j[kb].astype(np.int64)
+    crossing = is_seam[kb]
+    far[crossing] = n + (np.cumsum(is_seam) - 1)[kb[crossing]]     # I -> image of J
+    cells = np.empty((len(kb) + len(ks), 2), np.int64)
+    cells[:len(kb), 0] = bonds.i[kb]
+    cells[:len(kb), 1] = far
+    cells[len(kb):, 0] = bonds.j[seam[ks]]
+    cells[len(kb):, 1] = n + m + ks                                  # J -> image of I
+    cell_ids = np.concatenate([kb, b + ks])
+    if part is None:
+        return np.arange(n + 2 * m), cell_ids, cells, None
+    point_ids = np.unique(np.concatenate([np.arange(lo, hi), cells.reshape(-1)]))
+    owned = ((point_ids >= lo) & (point_ids < hi)) | (point_ids >= n)
+    return point_ids, cell_ids, np.searchsorted(point_ids, cells), owned
 
 
 def network_frame(x, period, bonds, x0, bottom, top, c0=1.0, fields=SERIES_FIELDS, attached_keys=None,
-                  row=None) -> Frame:
+                  row=None, part=None) -> Frame:
     """Build the drawing of one state (see the module docstring for the layout).
 
     x, x0        : (n, 2) current and initial positions (ax)
@@ -89,35 +156,35 @@ def network_frame(x, period, bonds, x0, bottom, top, c0=1.0, fields=SERIES_FIELD
     fields       : which optional fields to compute (names from ``config.SERIES_FIELDS``)
     attached_keys: int64 pair keys of the bonds attached since the previous written state
     row          : the run's record of the state (field data); None for none
+    part         : (lo, hi): only the piece of the particles [lo, hi) (:func:`_layout`),
+                   with its ``point_ids``, ``cell_ids`` and ``owned``; None: everything
     """
     n = len(x)
     b = len(bonds)
     want = set(fields)
     seam = np.flatnonzero(bonds.shift != 0)
-    m = len(seam)
-    si, sj, ss = bonds.i[seam], bonds.j[seam], bonds.shift[seam]
-    ghost_of = np.concatenate([sj, si])                  # the particle each ghost point images
+    ss = bonds.shift[seam]
+    ghost_of = np.concatenate([bonds.j[seam], bonds.i[seam]])    # the particle each ghost point images
     ghost_shift = np.concatenate([ss, -ss])
-    points = np.zeros((n + 2 * m, 3))
-    points[:n, :2] = x
-    points[n:, :2] = x[ghost_of]
-    points[n:, 0] += ghost_shift * period
-    cells = np.empty((b + m, 2), np.int64)
-    cells[:b, 0] = bonds.i
-    cells[:b, 1] = bonds.j
-    cells[seam, 1] = n + np.arange(m)                    # I -> image of J
-    cells[b:, 0] = sj
-    cells[b:, 1] = n + m + np.arange(m)                  # J -> image of I
-    point_src = np.concatenate([np.arange(n), ghost_of])
-    cell_src = np.concatenate([np.arange(b), seam])
+    point_ids, cell_ids, cells, owned = _layout(n, bonds, part)
+    image = point_ids >= n
+    point_src = point_ids.copy()                                 # the particle of each point
+    point_src[image] = ghost_of[point_ids[image] - n]
+    shift = np.zeros(len(point_ids), np.int64)
+    shift[image] = ghost_shift[point_ids[image] - n]
+    points = np.zeros((len(point_ids), 3))
+    points[:, :2] = x[point_src]
+    points[image, 0] += shift[image] * period
+    cell_src = cell_ids.copy()                                   # the bond of each cell
+    cell_src[cell_ids >= b] = seam[cell_ids[cell_ids >= b] - b]
 
-    pd = {"ghost": np.concatenate([np.zeros(n, np.int32), ghost_shift.astype(np.int32)])}
+    pd = {"ghost": shift.astype(np.int32)}
     cd = {"bond_i": bonds.i[cell_src].astype(np.int32), "bond_j": bonds.j[cell_src].astype(np.int32),
           "bond_shift": bonds.shift[cell_src].astype(np.int32)}
     if "displacement" in want:
-        u = np.zeros((n, 3))
-        u[:, :2] = x - x0
-        pd["displacement"] = u[point_src]
+        u = np.zeros((len(point_ids), 3))
+        u[:, :2] = x[point_src] - x0[point_src]
+        pd["displacement"] = u
     if "particle_id" in want:
         pd["particle_id"] = point_src.astype(np.int32)
     if "boundary" in want:
@@ -125,112 +192,179 @@ def network_frame(x, period, bonds, x0, bottom, top, c0=1.0, fields=SERIES_FIELD
         flag[bottom] = 1
         flag[top] = 2
         pd["boundary"] = flag[point_src]
-    if want & {"net_force", "axial_force", "strain"}:
-        _, d, nvec = geometry(x, period, bonds.i, bonds.j, bonds.shift)
-        f = axial_force(d, bonds.d0, c0)
-        if "net_force" in want:
-            # a bond in tension pulls I towards J (+f n on I) and J towards I
-            fn = f[:, None] * nvec
-            net = np.zeros((n, 3))
-            for k in range(2):
-                net[:, k] = np.bincount(bonds.i, fn[:, k], n) - np.bincount(bonds.j, fn[:, k], n)
-            pd["net_force"] = net[point_src]
-        if "axial_force" in want:
-            cd["axial_force"] = f[cell_src]
-        if "strain" in want:
-            cd["strain"] = ((d - bonds.d0) / bonds.d0)[cell_src]
+    _force_fields(want, x, period, bonds, c0, point_src, cell_src, part is None, pd, cd)
     if "d0" in want:
         cd["d0"] = bonds.d0[cell_src]
     if "born" in want:
         cd["born"] = bonds.born[cell_src].astype(np.int32)
     if "attached" in want:
         if attached_keys is None or len(attached_keys) == 0:
-            flag = np.zeros(b, np.int32)
+            cd["attached"] = np.zeros(len(cell_src), np.int32)
         else:
-            flag = np.isin(bonds.keys(n), attached_keys).astype(np.int32)
-        cd["attached"] = flag[cell_src]
+            keys = pair_keys(bonds.i[cell_src], bonds.j[cell_src], bonds.shift[cell_src], n)
+            cd["attached"] = np.isin(keys, attached_keys).astype(np.int32)
     fd = {}
     state = 0
     if row is not None:
         state = int(row["state"])
         fd = {k: (int(row[k]) if k == "state" else float(row[k])) for k in FIELD_DATA}
-    return Frame(state, float(state), points, cells, pd, cd, fd)
+    if part is None:
+        return Frame(state, float(state), points, cells, pd, cd, fd)
+    return Frame(state, float(state), points, cells, pd, cd, fd, point_ids, cell_ids, owned)
 
 
-# -- VTU / PVD ------------------------------------------------------------------------------
+def _force_fields(want, x, period, bonds, c0, point_src, cell_src, whole, pd, cd):
+    """net_force (points), axial_force and strain (cells) into ``pd`` / ``cd``, from the
+    bonds they need: all of them for the whole drawing; for a piece, those touching one of
+    its points' particles (net_force) or those it draws."""
+    if not want & {"net_force", "axial_force", "strain"}:
+        return
+    n = len(x)
+    if whole:
+        used, at = slice(None), cell_src
+    else:
+        if "net_force" in want:
+            need = np.zeros(n, bool)
+            need[point_src] = True
+            used = np.flatnonzero(need[bonds.i] | need[bonds.j])
+        else:
+            used = np.unique(cell_src)
+        at = np.searchsorted(used, cell_src)
+    i, j, d0 = bonds.i[used], bonds.j[used], bonds.d0[used]
+    _, d, nvec = geometry(x, period, i, j, bonds.shift[used])
+    f = axial_force(d, d0, c0)
+    if "net_force" in want:
+        # a bond in tension pulls I towards J (+f n on I) and J towards I
+        fn = f[:, None] * nvec
+        net = np.zeros((n, 3))
+        for k in range(2):
+            net[:, k] = np.bincount(i, fn[:, k], n) - np.bincount(j, fn[:, k], n)
+        pd["net_force"] = net[point_src]
+    if "axial_force" in want:
+        cd["axial_force"] = f[at]
+    if "strain" in want:
+        cd["strain"] = ((d - d0) / d0)[at]
 
-_VTK_TYPE = {np.dtype(np.float64): "Float64", np.dtype(np.int32): "Int32", np.dtype(np.int64): "Int64",
-             np.dtype(np.uint8): "UInt8"}
-_ENDIAN = "LittleEndian" if sys.byteorder == "little" else "BigEndian"
+
+# -- collections (network.pvd, network.xdmf) ------------------------------------------------
+
+class Collection:
+    """An XML file made of a fixed head, one entry per state and a fixed tail
+    (``network.pvd``, ``network.xdmf``).
+
+    :meth:`add` writes the new entry followed by the tail over the old tail, with one
+    ``pwrite`` at the tail's offset: what a state costs does not depend on how many states
+    the file holds, and the file is whole XML before and after every add (a run that stops
+    leaves a collection that opens). :meth:`reset` writes the file anew with the given
+    entries (atomically: temporary file and rename), at the start and on a restart."""
+
+    def __init__(self, path, head, tail):
+        self.path = path
+        self.head, self.tail = head.encode(), tail.encode()
+        self.end = None            # byte offset of the tail in the file; None: not written yet
+
+    def reset(self, entries=()):
+        body = self.head + b"".join(e.encode() + b"\n" for e in entries)
+        atomic_write_bytes(self.path, body + self.tail)
+        self.end = len(body)
+
+    def add(self, entry) -> int:
+        """Append ``entry`` (one XML element, text); returns the bytes written."""
+        if self.end is None:
+            self.reset()
+        data = entry.encode() + b"\n" + self.tail
+        fd = os.open(self.path, os.O_WRONLY)
+        try:
+            done = 0
+            while done < len(data):                # one call but for a short write
+                done += os.pwrite(fd, data[done:], self.end + done)
+        finally:
+            os.close(fd)
+        self.end += len(data) - len(self.tail)
+        return len(data)
 
 
-def _vtu_array(name, a, ncomp=None) -> str:
-    """A binary (base64, UInt64 byte-count header) DataArray element."""
-    a = np.ascontiguousarray(a)
-    if ncomp is None:
-        ncomp = a.shape[1] if a.ndim == 2 else 1
-    raw = a.tobytes()
-    blob = base64.b64encode(np.uint64(len(raw)).tobytes() + raw).decode("ascii")
-    nm = f' Name="{name}"' if name else ""
-    return (f'<DataArray type="{_VTK_TYPE[a.dtype]}"{nm} NumberOfComponents="{ncomp}" '
-            f'format="binary">{blob}</DataArray>')
+# -- VTU / PVTU / PVD ------------------------------------------------------------------------
+
+PVD_HEAD = '<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n<Collection>\n'
+PVD_TAIL = "</Collection>\n</VTKFile>\n"
+_STATE_FILE = re.compile(r"network_(\d{6})(_p\d+)?\.p?vtu$")
+GHOST_TYPE = "vtkGhostType"           # VTK's name; 1 = DUPLICATEPOINT: a point another piece owns
+POINT_IDS, CELL_IDS = "global_point_id", "global_cell_id"
 
 
-def vtu_text(frame: Frame) -> str:
-    """The VTU (VTK XML UnstructuredGrid) document of one frame, with field data.
+def _pvd_entry(time, rel):
+    return f'<DataSet timestep="{time!r}" group="" part="0" file="{rel}"/>'
 
-    Written by hand because meshio's VTU writer (5.3) does not write field data.
-    """
-    p, c = frame.points, frame.cells
-    out = ['<?xml version="1.0"?>',
-           f'<VTKFile type="UnstructuredGrid" version="1.0" byte_order="{_ENDIAN}" header_type="UInt64">',
-           "<UnstructuredGrid>"]
-    if frame.field_data:
-        out.append("<FieldData>")
-        for k, v in frame.field_data.items():
-            kind = "Int64" if isinstance(v, (int, np.integer)) else "Float64"
-            out.append(f'<DataArray type="{kind}" Name="{k}" NumberOfTuples="1" format="ascii">{v!r}</DataArray>')
-        out.append("</FieldData>")
-    out.append(f'<Piece NumberOfPoints="{len(p)}" NumberOfCells="{len(c)}">')
-    out.append("<Points>" + _vtu_array("Points", p.astype(np.float64)) + "</Points>")
-    out.append("<Cells>")
-    out.append(_vtu_array("connectivity", c.reshape(-1).astype(np.int64)))
-    out.append(_vtu_array("offsets", 2 * np.arange(1, len(c) + 1, dtype=np.int64)))
-    out.append(_vtu_array("types", np.full(len(c), 3, np.uint8)))          # VTK_LINE
-    out.append("</Cells>")
-    for tag, data in (("PointData", frame.point_data), ("CellData", frame.cell_data)):
-        out.append(f"<{tag}>")
-        out.extend(_vtu_array(k, v) for k, v in data.items())
-        out.append(f"</{tag}>")
-    out.append("</Piece></UnstructuredGrid></VTKFile>\n")
-    return "\n".join(out)
+
+class Ranks:
+    """The processes writing a series: ``rank``, ``size``, :meth:`barrier`. ``comm``: the
+    run's PETSc (or mpi4py) communicator, or None (one process)."""
+
+    def __init__(self, comm=None):
+        mpi = None if comm is None else comm.tompi4py() if hasattr(comm, "tompi4py") else comm
+        if mpi is None or mpi.Get_size() == 1:
+            self.rank, self.size, self._mpi = 0, 1, None
+        else:
+            self.rank, self.size, self._mpi = mpi.Get_rank(), mpi.Get_size(), mpi
+
+    def barrier(self):
+        if self._mpi is not None:
+            self._mpi.Barrier()
 
 
 class VtuSeries:
-    """``vtu/network_SSSSSS.vtu`` per state and ``network.pvd`` listing them."""
+    """``network.pvd`` listing a ``.vtu`` per state (one process) or a ``.pvtu`` per state
+    and its pieces, one ``.vtu`` per rank (under MPI); see the module docstring."""
 
-    def __init__(self, outdir):
+    def __init__(self, outdir, ranks=None):
         self.outdir = outdir
-        self.pvd = os.path.join(outdir, PVD_NAME)
-        self.entries = []
+        self.ranks = ranks or Ranks()
+        self.pvd = Collection(os.path.join(outdir, PVD_NAME), PVD_HEAD, PVD_TAIL)
 
     def resume(self, first_state):
-        """Continue a series (a restarted run): keep the entries before ``first_state``."""
-        if os.path.exists(self.pvd):
-            for ds in ET.parse(self.pvd).getroot().iter("DataSet"):
+        """Continue a series (a restarted run): keep the entries before ``first_state`` and
+        remove the files of the later states (rank 0)."""
+        if self.ranks.rank != 0:
+            return
+        kept = []
+        if os.path.exists(self.pvd.path):
+            for ds in ET.parse(self.pvd.path).getroot().iter("DataSet"):
                 if float(ds.get("timestep")) < first_state:
-                    self.entries.append(f'<DataSet timestep="{ds.get("timestep")}" group="" part="0" '
-                                        f'file="{ds.get("file")}"/>')
-        for old in glob.glob(os.path.join(self.outdir, VTU_DIR, "network_*.vtu")):
-            if int(os.path.basename(old)[8:-4]) >= first_state:
+                    kept.append(_pvd_entry(float(ds.get("timestep")), ds.get("file")))
+        self.pvd.reset(kept)
+        for old in series_files(self.outdir):
+            if int(_STATE_FILE.match(os.path.basename(old)).group(1)) >= first_state:
                 os.unlink(old)
 
     def add(self, frame: Frame):
-        rel = f"{VTU_DIR}/network_{frame.state:06d}.vtu"
-        atomic_write(os.path.join(self.outdir, rel), vtu_text(frame))
-        self.entries.append(f'<DataSet timestep="{frame.time!r}" group="" part="0" file="{rel}"/>')
-        atomic_write(self.pvd, '<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n<Collection>\n'
-                     + "\n".join(self.entries) + "\n</Collection>\n</VTKFile>\n")
+        """Write one state: ``frame`` is the whole drawing (one process) or this rank's
+        piece of it (under MPI: :func:`network_frame` with ``part``)."""
+        stem = f"{VTU_DIR}/network_{frame.state:06d}"
+        if self.ranks.size == 1:
+            write_vtu(os.path.join(self.outdir, stem + ".vtu"), frame.points, frame.cells, frame.point_data,
+                      frame.cell_data, frame.field_data)
+            self.pvd.add(_pvd_entry(frame.time, stem + ".vtu"))
+            return
+        pd = {**frame.point_data, POINT_IDS: frame.point_ids, GHOST_TYPE: (~frame.owned).astype(np.uint8)}
+        cd = {**frame.cell_data, CELL_IDS: frame.cell_ids}
+        ids = (POINT_IDS, CELL_IDS)
+        write_vtu(os.path.join(self.outdir, f"{stem}_p{self.ranks.rank}.vtu"), frame.points, frame.cells, pd, cd,
+                  frame.field_data, ids)
+        self.ranks.barrier()                 # every piece is complete before the .pvtu lists it
+        if self.ranks.rank == 0:
+            sources = [f"{os.path.basename(stem)}_p{k}.vtu" for k in range(self.ranks.size)]
+            atomic_write(os.path.join(self.outdir, stem + ".pvtu"), pvtu_text(pd, cd, sources, ids))
+            self.pvd.add(_pvd_entry(frame.time, stem + ".pvtu"))
+
+
+def series_files(outdir) -> list:
+    """The state files of a series in ``outdir``: ``vtu/network_SSSSSS.vtu``, ``.pvtu`` and
+    the pieces ``vtu/network_SSSSSS_pK.vtu``."""
+    d = os.path.join(outdir, VTU_DIR)
+    if not os.path.isdir(d):
+        return []
+    return [os.path.join(d, f) for f in sorted(os.listdir(d)) if _STATE_FILE.match(f)]
 
 
 # -- XDMF / HDF5 ------------------------------------------------------------------------------
@@ -241,30 +375,42 @@ def _xdmf_type(a):
     return f'NumberType="Int" Precision="{a.dtype.itemsize}"'
 
 
+XDMF_HEAD = ('<?xml version="1.0"?>\n<Xdmf Version="3.0">\n<Domain>\n'
+             '<Grid Name="network" GridType="Collection" CollectionType="Temporal">\n')
+XDMF_TAIL = "</Grid>\n</Domain>\n</Xdmf>\n"
+
+
 class XdmfSeries:
     """``network.xdmf`` (temporal collection; each state its own Geometry and Topology)
-    with the arrays in ``network.h5`` under ``/state_SSSSSS/``."""
+    with the arrays in ``network.h5`` under ``/state_SSSSSS/``.
+
+    Under MPI rank 0 alone writes it, the whole state: h5py here is built without MPI
+    (``h5py.get_config().mpi`` is False, as for Debian's python3-h5py), so the ranks cannot
+    write one HDF5 file together, and the state is replicated on every rank (the
+    attach-detach update runs on all of them), so rank 0 has every array without any
+    communication. The XDMF of an MPI run is the serial run's."""
 
     def __init__(self, outdir):
         self.outdir = outdir
-        self.xdmf = os.path.join(outdir, XDMF_NAME)
+        self.xdmf = Collection(os.path.join(outdir, XDMF_NAME), XDMF_HEAD, XDMF_TAIL)
         self.h5 = os.path.join(outdir, H5_NAME)
-        self.grids = []
         self.fresh = True          # the first add truncates the HDF5 file
 
     def resume(self, first_state):
         """Continue a series (a restarted run): keep the states before ``first_state``."""
         import h5py
 
-        if not (os.path.exists(self.xdmf) and os.path.exists(self.h5)):
+        if not (os.path.exists(self.xdmf.path) and os.path.exists(self.h5)):
             return
-        for grid in ET.parse(self.xdmf).getroot().iter("Grid"):
+        grids = []
+        for grid in ET.parse(self.xdmf.path).getroot().iter("Grid"):
             t = grid.find("Time")
             if grid.get("GridType") == "Uniform" and t is not None and float(t.get("Value")) < first_state:
-                self.grids.append(ET.tostring(grid, encoding="unicode").strip())
+                grids.append(ET.tostring(grid, encoding="unicode").strip())
         with h5py.File(self.h5, "a") as h:
             for name in [g for g in h if g.startswith("state_") and int(g[6:]) >= first_state]:
                 del h[name]
+        self.xdmf.reset(grids)
         self.fresh = False
 
     def add(self, frame: Frame):
@@ -281,33 +427,34 @@ class XdmfSeries:
             g["topology"] = frame.cells
             for k, v in {**frame.point_data, **frame.cell_data}.items():
                 g[k] = v
+        self.xdmf.add(xdmf_grid(frame, group))
 
-        def item(name, a):
-            dims = " ".join(str(s) for s in a.shape)
-            return (f'<DataItem Dimensions="{dims}" {_xdmf_type(a)} Format="HDF">'
-                    f'{H5_NAME}:/{group}/{name}</DataItem>')
 
-        p, c = frame.points, frame.cells
-        out = [f'<Grid Name="{group}" GridType="Uniform">',
-               f'<Time Value="{frame.time!r}"/>',
-               f'<Topology TopologyType="Polyline" NumberOfElements="{len(c)}" NodesPerElement="2">'
-               + item("topology", c) + "</Topology>",
-               '<Geometry GeometryType="XYZ">' + item("geometry", p) + "</Geometry>"]
-        for center, data in (("Node", frame.point_data), ("Cell", frame.cell_data)):
-            for k, v in data.items():
-                kind = "Vector" if v.ndim == 2 else "Scalar"
-                out.append(f'<Attribute Name="{k}" AttributeType="{kind}" Center="{center}">'
-                           + item(k, v) + "</Attribute>")
-        for k, v in frame.field_data.items():
-            kind = 'NumberType="Int" Precision="8"' if isinstance(v, (int, np.integer)) \
-                else 'NumberType="Float" Precision="8"'
-            out.append(f'<Attribute Name="{k}" AttributeType="Scalar" Center="Grid">'
-                       f'<DataItem Dimensions="1" {kind} Format="XML">{v!r}</DataItem></Attribute>')
-        out.append("</Grid>")
-        self.grids.append("\n".join(out))
-        atomic_write(self.xdmf, '<?xml version="1.0"?>\n<Xdmf Version="3.0">\n<Domain>\n'
-                     '<Grid Name="network" GridType="Collection" CollectionType="Temporal">\n'
-                     + "\n".join(self.grids) + "\n</Grid>\n</Domain>\n</Xdmf>\n")
+def xdmf_grid(frame: Frame, group) -> str:
+    """The ``<Grid>`` of one state, its arrays in ``network.h5`` under ``/group/``."""
+    def item(name, a):
+        dims = " ".join(str(s) for s in a.shape)
+        return (f'<DataItem Dimensions="{dims}" {_xdmf_type(a)} Format="HDF">'
+                f'{H5_NAME}:/{group}/{name}</DataItem>')
+
+    p, c = frame.points, frame.cells
+    out = [f'<Grid Name="{group}" GridType="Uniform">',
+           f'<Time Value="{frame.time!r}"/>',
+           f'<Topology TopologyType="Polyline" NumberOfElements="{len(c)}" NodesPerElement="2">'
+           + item("topology", c) + "</Topology>",
+           '<Geometry GeometryType="XYZ">' + item("geometry", p) + "</Geometry>"]
+    for center, data in (("Node", frame.point_data), ("Cell", frame.cell_data)):
+        for k, v in data.items():
+            kind = "Vector" if v.ndim == 2 else "Scalar"
+            out.append(f'<Attribute Name="{k}" AttributeType="{kind}" Center="{center}">'
+                       + item(k, v) + "</Attribute>")
+    for k, v in frame.field_data.items():
+        kind = 'NumberType="Int" Precision="8"' if isinstance(v, (int, np.integer)) \
+            else 'NumberType="Float" Precision="8"'
+        out.append(f'<Attribute Name="{k}" AttributeType="Scalar" Center="Grid">'
+                   f'<DataItem Dimensions="1" {kind} Format="XML">{v!r}</DataItem></Attribute>')
+    out.append("</Grid>")
+    return "\n".join(out)
 
 
 # -- the observer ------------------------------------------------------------------------------
@@ -321,6 +468,9 @@ class SeriesWriter:
     topology_changes : also write every state whose bond set changed since the previous
                        recorded state
     fields           : optional fields to write (empty: all of ``config.SERIES_FIELDS``)
+
+    Under MPI every rank has one (``ncdtruss run`` gives it to all) and the run's ``comm``
+    says which rank it is: each writes its VTU piece, rank 0 the rest.
     """
 
     def __init__(self, outdir, formats=("vtu", "xdmf"), every=1, topology_changes=False, fields=()):
@@ -333,18 +483,15 @@ class SeriesWriter:
         if int(every) < 1:
             raise InputError(f"output.every = {every!r}: expected an integer >= 1")
         self.outdir = outdir
+        self.formats = tuple(formats)
         self.every = int(every)
         self.topology_changes = bool(topology_changes)
         self.fields = tuple(fields) if fields else SERIES_FIELDS
+        self.ranks = None          # the run's processes, known at the first written state
         self.sinks = []
-        if "vtu" in formats:
-            self.sinks.append(VtuSeries(outdir))
-        if "xdmf" in formats:
-            self.sinks.append(XdmfSeries(outdir))
         self.written = []          # state indices written so far
         self._pending = None       # the latest state not written (written at close if last)
         self._attached = []        # keys of bonds attached since the previous written state
-        self._prev_state = None
 
     def on_state(self, run, row):
         st = run.state
@@ -367,36 +514,46 @@ class SeriesWriter:
 
     def _write(self, run, x, period, bonds, row):
         sp = run.specimen
-        if not self.written:
-            self._start(int(row["state"]))
+        if self.ranks is None:
+            self._start(Ranks(getattr(run, "comm", None)), int(row["state"]))
         keys = np.concatenate(self._attached) if self._attached else None
-        frame = network_frame(x, period, bonds, sp.positions, sp.bottom, sp.top, run.c0,
-                              self.fields, keys, row)
+        args = (x, period, bonds, sp.positions, sp.bottom, sp.top, run.c0, self.fields, keys, row)
+        whole = network_frame(*args) if self.ranks.size == 1 or "xdmf" in self.formats and \
+            self.ranks.rank == 0 else None
         for s in self.sinks:
-            s.add(frame)
-        self.written.append(frame.state)
+            if isinstance(s, VtuSeries) and self.ranks.size > 1:
+                s.add(network_frame(*args, part=piece_range(len(x), self.ranks.rank, self.ranks.size)))
+            else:
+                s.add(whole)
+        self.written.append(int(row["state"]))
         self._attached = []
         self._pending = None
 
-    def _start(self, first_state):
+    def _start(self, ranks, first_state):
         """Before the first state. A run that starts at state 0 first removes a series an
         earlier run left in this directory (only this module's own file names), so that no
         file of another run is listed; a restarted run (first state > 0) continues the
-        series there, keeping its states before ``first_state``."""
-        os.makedirs(self.outdir, exist_ok=True)
-        if first_state > 0:
-            for s in self.sinks:
-                s.resume(first_state)
-            if any(isinstance(s, VtuSeries) for s in self.sinks):
-                os.makedirs(os.path.join(self.outdir, VTU_DIR), exist_ok=True)
-            return
-        stale = [os.path.join(self.outdir, f) for f in (PVD_NAME, XDMF_NAME, H5_NAME)]
-        stale += glob.glob(os.path.join(self.outdir, VTU_DIR, "network_*.vtu"))
-        for path in stale:
-            if os.path.isfile(path):
-                os.unlink(path)
-        if any(isinstance(s, VtuSeries) for s in self.sinks):
-            os.makedirs(os.path.join(self.outdir, VTU_DIR), exist_ok=True)
+        series there, keeping its states before ``first_state``. Rank 0 does both; the
+        others wait for it."""
+        self.ranks = ranks
+        if "vtu" in self.formats:
+            self.sinks.append(VtuSeries(self.outdir, ranks))
+        if "xdmf" in self.formats and ranks.rank == 0:
+            self.sinks.append(XdmfSeries(self.outdir))
+        if ranks.rank == 0:
+            os.makedirs(os.path.join(self.outdir, VTU_DIR) if "vtu" in self.formats else self.outdir,
+                        exist_ok=True)
+            if "vtu" in self.formats:
+                remove_stale_temporaries(os.path.join(self.outdir, VTU_DIR), ".network_")
+            if first_state > 0:
+                for s in self.sinks:
+                    s.resume(first_state)
+            else:
+                stale = [os.path.join(self.outdir, f) for f in (PVD_NAME, XDMF_NAME, H5_NAME)]
+                for path in stale + series_files(self.outdir):
+                    if os.path.isfile(path):
+                        os.unlink(path)
+        ranks.barrier()
 
 
 # bytes per bond of one written state (measured on the default specimen with every field:
@@ -434,7 +591,9 @@ def observers_for(cfg, outdir):
 
 class Series:
     """A written series, read with VTK's readers (pyvista): ``states`` lists the state
-    indices, ``read(state)`` returns that state's ``pyvista.UnstructuredGrid``."""
+    indices, ``read(state)`` returns that state's ``pyvista.UnstructuredGrid`` (a state
+    written in pieces under MPI comes back as one grid in the serial layout,
+    :func:`read_pvtu`)."""
 
     def __init__(self, path):
         import pyvista as pv
@@ -459,13 +618,68 @@ class Series:
             raise InputError(f"{self.path}: state {state} is not in the series (it has states "
                              f"{_ranges(self.states)})")
         if self.format == "vtu":
-            mesh = pv.read(self.files[state])
+            path = self.files[state]
+            mesh = read_pvtu(path) if path.endswith(".pvtu") else pv.read(path)
         else:
             self.reader.set_active_time_value(float(state))
             mesh = self.reader.read()
             if isinstance(mesh, pv.MultiBlock):
                 mesh = mesh[0]
         return mesh
+
+
+def pvtu_arrays(path):
+    """The state a ``.pvtu`` of this module holds, its pieces put back together in the
+    serial layout (module docstring): (points, cells (c, 2), point data, cell data, field
+    data). Each point goes where its ``global_point_id`` says (a copy of another piece's
+    particle, ``vtkGhostType`` 1, only gives its id to the cells that reach it), each cell
+    where its ``global_cell_id`` says; these two arrays and ``vtkGhostType`` are dropped."""
+    try:
+        import pyvista as pv
+    except ImportError:
+        raise InputError(f"{path}: a state written in pieces (.pvtu) is read with VTK's reader, through "
+                         "pyvista, which is not installed (pip install 'ncdtruss[viz]')") from None
+    if not os.path.isfile(path):
+        raise InputError(f"{path}: no such file (a state of the series is missing)")
+    m = pv.read(path)
+    pd = {k: np.asarray(m.point_data[k]) for k in m.point_data.keys()}
+    cd = {k: np.asarray(m.cell_data[k]) for k in m.cell_data.keys()}
+    missing = [k for k, d in ((POINT_IDS, pd), (GHOST_TYPE, pd), (CELL_IDS, cd)) if k not in d]
+    if missing:
+        raise InputError(f"{path}: its pieces have no {', '.join(missing)}: not a series ncdtruss wrote under MPI")
+    gid = pd.pop(POINT_IDS).astype(np.int64)
+    own = pd.pop(GHOST_TYPE) == 0
+    cid = cd.pop(CELL_IDS).astype(np.int64)
+    npt = int(own.sum())
+    if not np.array_equal(np.sort(gid[own]), np.arange(npt)) or not np.array_equal(np.sort(cid), np.arange(len(cid))):
+        raise InputError(f"{path}: its pieces do not make one state (global point or cell ids missing or twice)")
+    points = np.empty((npt, 3))
+    points[gid[own]] = np.asarray(m.points)[own]
+    order = np.argsort(cid)
+    cells = m.cells_dict.get(pv.CellType.LINE, np.zeros((0, 2), np.int64))
+    cells = gid[np.asarray(cells, np.int64)][order]
+    point_data = {}
+    for k, v in pd.items():
+        point_data[k] = np.empty((npt,) + v.shape[1:], v.dtype)
+        point_data[k][gid[own]] = v[own]
+    cell_data = {k: v[order] for k, v in cd.items()}
+    field_data = {k: np.asarray(m.field_data[k]) for k in m.field_data.keys()}
+    return points, cells, point_data, cell_data, field_data
+
+
+def read_pvtu(path):
+    """:func:`pvtu_arrays` as a ``pyvista.UnstructuredGrid`` of line cells."""
+    import pyvista as pv
+
+    points, cells, pd, cd, fd = pvtu_arrays(path)
+    grid = pv.UnstructuredGrid({pv.CellType.LINE: cells}, points)
+    for k, v in pd.items():
+        grid.point_data[k] = v
+    for k, v in cd.items():
+        grid.cell_data[k] = v
+    for k, v in fd.items():
+        grid.field_data[k] = v
+    return grid
 
 
 def _ranges(states):
