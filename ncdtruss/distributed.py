@@ -17,7 +17,10 @@ The rest of a run is replicated: the specimen, the bond set and the positions ar
 by every process and the attach–detach update is evaluated by every process on the same
 arrays (the converged unknowns are gathered to all after each solve), so all processes
 make the same decisions without exchanging them; each topology checks that the bond
-sets agree (:func:`check_replicated`). Records and files are written by rank 0 only.
+sets agree (:func:`check_replicated`). Records and files are written by rank 0 only, but
+for the time series' VTU pieces: each rank writes the piece of its particles
+(:mod:`ncdtruss.io.series`; the pieces follow contiguous particle ranges, not this
+partition, which moves with the particles in the solve).
 """
 from __future__ import annotations
 

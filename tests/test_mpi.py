@@ -1,6 +1,7 @@
 """One specimen distributed over two MPI processes (``mpiexec -n 2 ncdtruss run``):
 its records must equal the serial run's to 1e-10 (relative to each column's scale), its
-events must be the same events, and only rank 0 writes."""
+events must be the same events, and only rank 0 writes, but for the time series' VTU
+pieces, one per rank, which put together are the serial run's states."""
 import os
 import shutil
 import subprocess
@@ -17,8 +18,8 @@ ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIR
            OMPI_MCA_rmaps_base_oversubscribe="1", OMP_NUM_THREADS="1")
 
 
-def _run(out, sets, ranks=None):
-    cmd = [sys.executable, "-m", "ncdtruss", "run", "-q", "-o", str(out)]
+def _run(out, sets, ranks=None, args=()):
+    cmd = [sys.executable, "-m", "ncdtruss", "run", "-q", "-o", str(out), *args]
     for s in sets:
         cmd += ["--set", s]
     if ranks:
@@ -57,3 +58,55 @@ def test_two_ranks_give_the_serial_records(tmp_path, case):
     sa, sb = read_summary(str(tmp_path / "serial")), read_summary(str(tmp_path / "mpi"))
     assert sa["processes"] == 1 and sb["processes"] == 2
     assert sa["detachments"] == sb["detachments"] > 0 and sa["outcome"] == sb["outcome"]
+
+
+def test_two_ranks_write_the_series_in_pieces_that_make_the_serial_states(tmp_path):
+    """Each rank writes its piece of every state (its particles, the bonds whose first
+    particle it owns); the .pvtu VTK reads is their union, which put back together by the
+    global ids is the state rank 0 wrote to the XDMF bit for bit, and the serial run's
+    state: the same bonds in the same order, the same integer fields, floats to 1e-9."""
+    pv = pytest.importorskip("pyvista")
+    from ncdtruss.io.mesh import read_state
+    from ncdtruss.io.series import Series, piece_range
+
+    sets = ["scheme.name=relaxed", "specimen.nx=12", "specimen.ny=12", "load.increments=10"]
+    _run(tmp_path / "serial", sets, args=["--write", "vtu,xdmf"])
+    _run(tmp_path / "mpi", sets, ranks=2, args=["--write", "vtu,xdmf"])
+    serial, mpi = Series(str(tmp_path / "serial" / "network.pvd")), Series(str(tmp_path / "mpi" / "network.pvd"))
+    assert mpi.states == serial.states and len(mpi.states) > 10
+    assert all(f.endswith(f"vtu/network_{k:06d}.pvtu") for k, f in mpi.files.items())
+    assert len(os.listdir(tmp_path / "mpi" / "vtu")) == 3 * len(mpi.states)
+    xdmf = Series(str(tmp_path / "mpi" / "network.xdmf"))
+    n = read_summary(str(tmp_path / "serial"))["particles"]
+    for k in mpi.states:
+        for rank in (0, 1):
+            piece = pv.read(str(tmp_path / "mpi" / "vtu" / f"network_{k:06d}_p{rank}.vtu"))
+            gid, dup = np.asarray(piece.point_data["global_point_id"]), np.asarray(piece.point_data["vtkGhostType"])
+            lo, hi = piece_range(n, rank, 2)
+            assert np.array_equal(gid[(dup == 0) & (gid < n)], np.arange(lo, hi))
+            assert ((dup == 1) == ((gid < lo) | ((gid >= hi) & (gid < n)))).all()
+            bi = np.asarray(piece.cell_data["bond_i"])
+            assert ((bi >= lo) & (bi < hi)).all() and piece.field_data["state"][0] == k
+        union = pv.read(mpi.files[k])
+        assert union.n_points > n and union.point_data["vtkGhostType"].sum() > 0
+        got, ref, whole = mpi.read(k), serial.read(k), xdmf.read(k)
+        assert np.array_equal(got.points, whole.points)
+        assert np.array_equal(got.cells_dict[pv.CellType.LINE], whole.cells_dict[pv.CellType.POLY_LINE])
+        assert np.array_equal(got.cells_dict[pv.CellType.LINE], ref.cells_dict[pv.CellType.LINE])
+        assert set(got.point_data.keys()) == set(ref.point_data.keys())
+        assert set(got.cell_data.keys()) == set(ref.cell_data.keys())
+        for data, other, rdata in ((got.point_data, whole.point_data, ref.point_data),
+                                   (got.cell_data, whole.cell_data, ref.cell_data)):
+            for name in data.keys():
+                a = np.asarray(data[name])
+                assert np.array_equal(a, np.asarray(other[name])), (k, name)
+                if a.dtype.kind == "f":
+                    assert np.allclose(a, np.asarray(rdata[name]), rtol=1e-9, atol=1e-12), (k, name)
+                else:
+                    assert np.array_equal(a, np.asarray(rdata[name])), (k, name)
+        assert np.allclose(got.points, ref.points, rtol=1e-10, atol=1e-12)
+        for name in ref.field_data.keys():
+            assert got.field_data[name][0] == pytest.approx(ref.field_data[name][0], rel=1e-9, abs=1e-14), name
+    a, b = read_state(str(tmp_path / "serial"), "last"), read_state(str(tmp_path / "mpi"), "last")
+    assert np.array_equal(a.i, b.i) and np.array_equal(a.j, b.j) and np.array_equal(a.shift, b.shift)
+    assert np.allclose(a.positions, b.positions, rtol=1e-10, atol=1e-12)
