@@ -501,7 +501,8 @@ def test_pieces_put_back_together_are_the_serial_state(tmp_path):
         assert np.array_equal(piece.point_ids[piece.owned & (piece.point_ids < n)], np.arange(lo, hi))
         assert ((piece.cell_data["bond_i"] >= lo) & (piece.cell_data["bond_i"] < hi)).all()
         VtuSeries(str(tmp_path), FakeRanks(rank, 3)).add(piece)
-    assert sorted(os.listdir(tmp_path / "vtu")) == ["network_000007.pvtu"] + [f"network_000007_p{k}.vtu" for k in range(3)]
+    pieces = [f"network_000007_p{k}.vtu" for k in range(3)]
+    assert sorted(os.listdir(tmp_path / "vtu")) == ["network_000007.pvtu"] + pieces
     union = pv.read(str(tmp_path / "vtu" / "network_000007.pvtu"))
     own = np.asarray(union.point_data["vtkGhostType"]) == 0
     gid = np.asarray(union.point_data["global_point_id"])
@@ -520,3 +521,43 @@ def test_pieces_put_back_together_are_the_serial_state(tmp_path):
     cd = whole.cell_data
     assert np.array_equal(np.sort(keys), np.unique(pair_keys(cd["bond_i"], cd["bond_j"], cd["bond_shift"], n)))
     assert np.array_equal(net.positions, whole.points[:n, :2]) and net.period == whole.field_data["L"]
+
+
+def _series_bytes(out):
+    files = [os.path.join(out, f) for f in ("network.pvd", "network.xdmf", "network.h5")]
+    files += [os.path.join(out, "vtu", f) for f in os.listdir(os.path.join(out, "vtu"))]
+    return sum(os.path.getsize(f) for f in files if os.path.exists(f))
+
+
+def _estimate(cfg, res, formats):
+    import math
+
+    from ncdtruss.budget import estimate_events
+    from ncdtruss.io.series import estimate_size
+
+    cfg.output.write = list(formats)
+    b = res.summary["initial_bonds"]
+    return estimate_size(cfg, res.specimen.n, b, estimate_events(cfg, b, math.sqrt(2.0)))
+
+
+def test_the_size_estimate_is_the_size_written(full, tmp_path):
+    """estimate_size (printed by ncdtruss run before a series of > 100 MB, with the same
+    events estimate) against the bytes written: the module's run (6 x 6, both formats) and
+    a 16 x 16 run with 10 increments, whose states are mostly the event scheme's."""
+    out, res, spy, writer = full
+    states, per_state, total = _estimate(config(), res, ["vtu", "xdmf"])
+    real = _series_bytes(out)
+    assert 1 / 1.25 < states / len(writer.written) < 1.25
+    assert 1 / 1.25 < per_state / (real / len(writer.written)) < 1.25
+    assert 1 / 1.5 < total / real < 1.5
+    vtu = sum(os.path.getsize(os.path.join(out, "vtu", f)) for f in os.listdir(os.path.join(out, "vtu")))
+    assert 1 / 1.25 < _estimate(config(), res, ["vtu"])[1] / (vtu / len(writer.written)) < 1.25
+    cfg = small_config(nx=16, ny=16)
+    cfg.load.increments = 10
+    big = SeriesWriter(str(tmp_path), ("vtu",))
+    res = run(cfg, observers=[big])
+    states, per_state, total = _estimate(cfg, res, ["vtu"])
+    assert len(big.written) > 5 * 21                       # mostly event states, not the 21 of the grid
+    real = _series_bytes(str(tmp_path))
+    assert 1 / 1.1 < per_state / (real / len(big.written)) < 1.1
+    assert 1 / 1.5 < total / real < 1.5

@@ -178,14 +178,21 @@ def main(args, petsc_args):
     return exit_status(result.outcome)
 
 
-def _say_events(cfg, run):
-    """Before a run with very many events (dense slips): about how many, and the budget."""
+def _events(cfg, run) -> int:
+    """About how many attach/detach events the run takes (budget.estimate_events)."""
     import math
 
-    from ..budget import MANY_EVENTS, estimate_events
+    from ..budget import estimate_events
 
     # the initial modulus of the infinite lambda = 0 lattice (sqrt 2 c0/ax): an order of magnitude
-    est = estimate_events(cfg, len(run.initial_bonds), math.sqrt(2.0) * cfg.material.c0 / cfg.specimen.ax)
+    return estimate_events(cfg, len(run.initial_bonds), math.sqrt(2.0) * cfg.material.c0 / cfg.specimen.ax)
+
+
+def _say_events(cfg, run):
+    """Before a run with very many events (dense slips): about how many, and the budget."""
+    from ..budget import MANY_EVENTS
+
+    est = _events(cfg, run)
     if est > MANY_EVENTS:
         sc = cfg.scheme
         limit = f"scheme.max_events = {sc.max_events}" if sc.max_events else "no scheme.max_events limit"
@@ -199,7 +206,7 @@ def _say_series_size(cfg, run):
     """Before a large time series starts: its estimated size and how to thin it."""
     from ..io.series import estimate_size
 
-    est = estimate_size(cfg, run.specimen.n, len(run.initial_bonds))
+    est = estimate_size(cfg, run.specimen.n, len(run.initial_bonds), _events(cfg, run))
     if est is not None and est[2] > 100e6:
         states, per_state, total = est
         print(f"ncdtruss: the time series will be about {states} states x {per_state / 1e3:.0f} kB = "

@@ -69,7 +69,7 @@ from ..bonds import pair_keys
 from ..config import SERIES_FIELDS, SERIES_FORMATS
 from ..element import axial_force, geometry
 from ..errors import InputError
-from .files import atomic_write, atomic_write_bytes, remove_stale_temporaries
+from .files import atomic_write_bytes, atomic_write_chunks, remove_stale_temporaries
 from .vtkxml import pvtu_text, write_vtu
 
 POINT_FIELDS = ("displacement", "particle_id", "boundary", "net_force")
@@ -354,7 +354,8 @@ class VtuSeries:
         self.ranks.barrier()                 # every piece is complete before the .pvtu lists it
         if self.ranks.rank == 0:
             sources = [f"{os.path.basename(stem)}_p{k}.vtu" for k in range(self.ranks.size)]
-            atomic_write(os.path.join(self.outdir, stem + ".pvtu"), pvtu_text(pd, cd, sources, ids))
+            atomic_write_chunks(os.path.join(self.outdir, stem + ".pvtu"), [pvtu_text(pd, cd, sources, ids).encode()],
+                                tidy=False)
             self.pvd.add(_pvd_entry(frame.time, stem + ".pvtu"))
 
 
@@ -556,25 +557,42 @@ class SeriesWriter:
         ranks.barrier()
 
 
-# bytes per bond of one written state (measured on the default specimen with every field:
-# a VTU state 51 kB, an HDF5 group 42 kB and its XDMF text 4.3 kB for 321 bonds)
-BYTES_PER_BOND = {"vtu": 160.0, "xdmf": 145.0}
+# bytes of one written state, a + b x bonds, with every field: the fit of
+# benchmarks/series_size.py over states of 10^2 .. 10^6 particles (321 .. 3.45 million
+# bonds), within 3 % of each and of the default specimen's run (19.3 kB VTU, 46.4 kB HDF5
+# group + XDMF text per state for 326 bonds). a: the XML of the state (and, for XDMF, the
+# HDF5 group's datasets and the 4.3 kB <Grid> text); b: the compressed arrays (VTU: 45 B
+# per bond, most of it the points, bond forces, strains, rest lengths) or the raw ones (HDF5).
+STATE_BYTES = {"vtu": (5.7e3, 45.1), "xdmf": (18.4e3, 85.7)}
 
 
-def estimate_size(cfg, particles, bonds):
+# states the event scheme records beyond the output grid per event of
+# budget.estimate_events (with E22 = sqrt(2) c0/ax, as ncdtruss run's word on events): the
+# geometric mean over runs of 6x6 .. 30x30 particles under stress control (0.09-0.21; the
+# estimate runs 1.2-3 x above the events counted, 0.33-0.45 states per counted event);
+# 0.39 under strain control (10x10), whose state count this undercounts by ~2 x
+STATES_PER_EVENT = 0.14
+
+
+def estimate_size(cfg, particles, bonds, events=0):
     """(states, bytes per state, bytes) the time series of ``cfg`` will take, or None
-    when it writes none. States: the output grid's (every ``output.every``-th), a third
-    more for the avalanche rounds of the relaxed and event schemes; fewer fields scale
-    the size down."""
+    when it writes none. States: the output grid's (every ``output.every``-th), plus, for
+    the event scheme, :data:`STATES_PER_EVENT` per estimated attach/detach event
+    (``events``, :func:`ncdtruss.budget.estimate_events`), a third more for the relaxed
+    scheme's avalanche rounds; bytes per state: :data:`STATE_BYTES` for ``bonds`` bonds,
+    scaled down for fewer fields. The state count is the uncertain part (within 1.3 x on
+    the runs above under stress control); the bytes of a state are within 5-15 %."""
     o = cfg.output
     if not o.write:
         return None
     grid = (len(cfg.load.resolved_targets()) - 1) * cfg.load.increments + 1
-    if cfg.scheme.name != "staggered":
+    if cfg.scheme.name == "event":
+        grid = int(grid + STATES_PER_EVENT * events)
+    elif cfg.scheme.name != "staggered":
         grid = int(grid * 4 / 3)
     states = grid // o.every + 1
     fraction = (len(o.fields) + 4) / (len(SERIES_FIELDS) + 4) if o.fields else 1.0
-    per_state = fraction * bonds * sum(BYTES_PER_BOND[f] for f in o.write)
+    per_state = fraction * sum(STATE_BYTES[f][0] + STATE_BYTES[f][1] * bonds for f in o.write)
     return states, per_state, states * per_state
 
 

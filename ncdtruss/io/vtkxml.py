@@ -33,13 +33,14 @@ import numpy as np
 from .files import atomic_write_chunks
 
 BLOCK = 32768
-# zlib level 1: on a 10^5-particle state (benchmarks/series_size.py) it writes 15.0 MB in
-# 0.34 s where level 6 writes 14.8 MB in 0.82 s: 1.9 % larger, 2.4 x faster. The floats'
-# mantissas are noise to zlib, so a higher level buys almost nothing.
+# zlib level 1: on a 10^5-particle state (benchmarks/series_size.py, the table "levels")
+# the arrays compress to 15.07 MB in 0.33 s at level 1, to 14.79 MB in 0.80 s at level 6
+# (zlib's default): 1.9 % larger, 2.4 x faster; levels 2 and 3 are no better than 1. The
+# floats' mantissas are noise to zlib, so a higher level buys almost nothing.
 LEVEL = 1
 # An array whose first block does not shrink below this fraction at LEVEL is stored (zlib
 # level 0, still a zlib stream): the bond forces, strains and rest lengths shrink by 4-6 %
-# only, and storing them halves the time of a state for 2-3 % more bytes.
+# only; storing them takes the state to 0.19 s (-40 %) for 15.45 MB (+2.5 %).
 STORE_ABOVE = 0.9
 
 VTK_TYPE = {np.dtype(np.float64): "Float64", np.dtype(np.float32): "Float32", np.dtype(np.int32): "Int32",
@@ -48,9 +49,10 @@ ENDIAN = "LittleEndian" if sys.byteorder == "little" else "BigEndian"
 VTK_LINE = 3
 
 
-def compressed(a, level=LEVEL, block=BLOCK) -> list:
+def compressed(a, level=LEVEL, block=BLOCK, store_above=STORE_ABOVE) -> list:
     """The appended data of one array: [header bytes, compressed block, ...] (see the module
-    docstring). The array is written in its own dtype and C order."""
+    docstring). The array is written in its own dtype and C order; stored (level 0) when
+    its first block does not shrink below ``store_above`` of its size (1: never)."""
     if level not in range(0, 10):
         raise ValueError(f"zlib level {level!r}: expected an integer 0..9")
     raw = memoryview(np.ascontiguousarray(a).reshape(-1).view(np.uint8))
@@ -60,7 +62,7 @@ def compressed(a, level=LEVEL, block=BLOCK) -> list:
     for k in starts:                       # a loop over 32 kB blocks, not over particles
         piece = raw[k:k + block]
         z = zlib.compress(piece, level)
-        if k == 0 and level > 0 and len(z) > STORE_ABOVE * len(piece):
+        if k == 0 and level > 0 and len(z) > store_above * len(piece):
             level = 0
             z = zlib.compress(piece, 0)
         blocks.append(z)
