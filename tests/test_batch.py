@@ -147,3 +147,31 @@ def test_after_events_the_step_predictor_moves_the_path_with_them(monkeypatch):
     assert len(errors) > 20
     ratio = np.median(errors[:, 0] / errors[:, 1])
     assert ratio < 0.05, ratio     # measured: 0.0015 over 196 such steps (1.0 without the shift)
+
+
+def test_a_lane_solver_gives_its_petsc_objects_back(monkeypatch):
+    """Every lane solver frees its factorization and its matrix's arrays when it is
+    destroyed. With petsc4py 3.18 a KSP whose PC was fetched keeps both unless it is reset
+    before it is destroyed: ~130 kB per pair-set build, a worker of `ncdtruss paper` grew
+    by ~2 MB/s (measured; with the reset a process running batch after batch stays flat)."""
+    import gc
+    import weakref
+
+    from ncdtruss.batch.lane import LaneSolver
+
+    left, arrays = [], []
+    destroy = LaneSolver.destroy
+
+    def spy(self):
+        arrays.append(weakref.ref(self.data))
+        probe = self.pc.getFactorMatrix() if self.factor is not None else None
+        destroy(self)
+        if probe is not None:
+            left.append(probe.getRefCount())     # 1: only the probe still holds the factor
+            probe.destroy()
+
+    monkeypatch.setattr(LaneSolver, "destroy", spy)
+    run_batch([_cfg(k, specimen__disorder=0.6, load__targets=[0.0, -0.01, 0.0]) for k in (1, 2)])
+    gc.collect()
+    assert len(left) >= 2 and set(left) == {1}, left
+    assert arrays and all(a() is None for a in arrays)

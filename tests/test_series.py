@@ -451,7 +451,7 @@ def test_a_state_costs_the_same_bytes_whatever_came_before(tmp_path):
             assert [int(float(d.get("timestep"))) for d in ds] == list(range(100, k + 1))
             grids = ET.parse(tmp_path / "network.xdmf").getroot().findall("Domain/Grid/Grid")
             assert len(grids) == k - 99
-    entry = len(f'<DataSet timestep="100.0" group="" part="0" file="vtu/network_000100.vtu"/>\n')
+    entry = len('<DataSet timestep="100.0" group="" part="0" file="vtu/network_000100.vtu"/>\n')
     vtu_bytes = os.path.getsize(tmp_path / "vtu" / "network_000200.vtu")
     assert set(cost["vtu"][1:]) == {vtu_bytes + entry + len(PVD_TAIL)}    # the first one also wrote the head
     # the HDF5 file's own bookkeeping grows slowly with its groups (HDF5's B-trees); the

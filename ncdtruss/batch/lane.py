@@ -147,7 +147,14 @@ class LaneSolver:
         self.data[:] = data
         self.mat.stateIncrease()
         self.pc.setReusePreconditioner(False)
-        self.factor = None
+        self._drop_factor()
+
+    def _drop_factor(self):
+        # the handle from getFactorMatrix is given back explicitly (measured: 1000 solvers
+        # in a loop that solved through such handles and only dropped them kept 270 kB each)
+        if self.factor is not None:
+            self.factor.destroy()
+            self.factor = None
 
     def solve(self) -> bool:
         """sol = A⁻¹ rhs with the latest factorization (the bound arrays); False on a
@@ -168,5 +175,9 @@ class LaneSolver:
         return True
 
     def destroy(self):
+        # reset first: petsc4py 3.18 keeps the factorization and the matrix's arrays of a
+        # KSP whose PC was fetched if it is destroyed without (tests/test_batch.py)
+        self._drop_factor()
+        self.ksp.reset()
         for o in (self.ksp, self.b, self.x, self.mat):
             o.destroy()
