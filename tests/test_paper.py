@@ -50,3 +50,24 @@ def test_results_page_has_the_claims_and_the_numbers(quick):
     assert f"{mod['E22_mean'][5]:.4f}" in text  # the page shows the table's numbers
     cal = read_table(os.path.join(out, "calibration.csv"))
     assert set(cal["reading"]) == {"raw", "normalized"} and set(cal["reattach"]) == {"immediate", "after_leaving"}
+
+
+def test_the_peak_scan_reads_fig6s_runs_at_fig6s_peak(quick):
+    """Fig. 8's peak of Fig. 6's own cycle (-0.015) is Fig. 6's stress ensemble: its first
+    specimens are read, not run again, and the means in fig8.csv are theirs; the other
+    peaks run their own ensembles."""
+    from ncdtruss.studies.paper import F8_MEAN_KEYS, STRESS_LAMBDAS, Plan
+    from ncdtruss.studies.store import read_specimen
+
+    out, _ = quick
+    plan = Plan(True)
+    assert sorted(os.listdir(os.path.join(out, "peaks"))) == [f"peak_{-p:g}" for p in plan.peaks if p != -0.015]
+    f8 = read_table(os.path.join(out, "fig8.csv"))
+    for lam in STRESS_LAMBDAS:
+        done = [s for s, _ in (read_specimen(os.path.join(out, "ens_stress"), lam, k) for k in range(plan.n_peaks))
+                if s["outcome"] == "completed"]
+        row = [r for r in range(len(f8["peak"])) if f8["peak"][r] == -0.015 and f8["lambda"][r] == lam]
+        assert len(row) == 1 and f8["completed"][row[0]] == len(done)
+        for key, src in F8_MEAN_KEYS:
+            want = np.mean([d[src] for d in done]) if done else np.nan
+            assert f8[key][row[0]] == pytest.approx(want, rel=1e-12, nan_ok=True), key

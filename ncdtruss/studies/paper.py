@@ -405,10 +405,12 @@ def peak_scan(out, base, plan, jobs, petsc_args):
     for pk in plan.peaks:
         cfg = copy.deepcopy(base)
         cfg.load.targets = [0.0, pk, 0.0]
-        root = os.path.join(out, "peaks", f"peak_{-pk:g}")
-        _ens(cfg, STRESS_LAMBDAS, plan.n_peaks, root, jobs, petsc_args, keep_records=False)
+        root = _ensemble_with(os.path.join(out, "ens_stress"), cfg, plan.n_peaks)
+        if root is None:     # (a peak of Fig. 6's own cycle reads its stress ensemble: the same runs)
+            root = os.path.join(out, "peaks", f"peak_{-pk:g}")
+            _ens(cfg, STRESS_LAMBDAS, plan.n_peaks, root, jobs, petsc_args, keep_records=False)
         for lam in STRESS_LAMBDAS:
-            got = [read_specimen(root, lam, k) for k in range(plan.n_peaks)]
+            got = [read_specimen(root, lam, k, records=False) for k in range(plan.n_peaks)]
             done = [g[0] for g in got if g is not None and g[0]["outcome"] == COMPLETED]
             for key, v in (("lambda", lam), ("peak", pk), ("n", len(got)), ("completed", len(done))):
                 f8[key].append(v)
@@ -420,6 +422,27 @@ def peak_scan(out, base, plan, jobs, petsc_args):
                 for key, src in F8_SPECIMEN_KEYS:
                     f8s[key].append(d[src])
     return f8, f8s
+
+
+def _ensemble_with(root, cfg, n):
+    """``root`` if the ensemble there was run with ``cfg`` (the same base configuration)
+    and has its first ``n`` specimens of every stress λ finished, else None: those runs
+    are not made again."""
+    from .ensemble import _base_dict
+    from .store import read_specimen
+    from ..config import load
+
+    def same(c):   # the base configuration, the default targets written out
+        c = copy.deepcopy(c)
+        c.load.targets = [float(t) for t in c.load.resolved_targets()]
+        return _base_dict(c)
+
+    path = os.path.join(root, "ensemble.toml")
+    if not os.path.exists(path) or same(load(path)) != same(cfg):
+        return None
+    if any(read_specimen(root, lam, k, records=False) is None for lam in STRESS_LAMBDAS for k in range(n)):
+        return None
+    return root
 
 
 def _fig8_step(out, base, plan, jobs, petsc_args, step):

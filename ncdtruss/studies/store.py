@@ -23,8 +23,9 @@ def specimen_dir(root: str, lam: float, k: int) -> str:
     return os.path.join(lambda_dir(root, lam), f"s{k:06d}")
 
 
-def read_specimen(root: str, lam: float, k: int):
-    """(summary, records or None) of a finished specimen, or None if it is not finished."""
+def read_specimen(root: str, lam: float, k: int, records: bool = True):
+    """(summary, records or None) of a finished specimen, or None if it is not finished
+    (``records=False``: the summary alone, records None)."""
     d = specimen_dir(root, lam, k)
     path = os.path.join(d, "summary.json")
     if not os.path.exists(path):
@@ -34,7 +35,7 @@ def read_specimen(root: str, lam: float, k: int):
     if summary.get("outcome") not in FINISHED:
         return None
     rec = None
-    if os.path.exists(os.path.join(d, "records.csv")):
+    if records and os.path.exists(os.path.join(d, "records.csv")):
         from ..io.files import read_records
 
         rec = read_records(d)
