@@ -196,13 +196,16 @@ class Lane(LaneBook):
             pts.append((lam, q))
         if len(pts) == 1:
             return self.q.copy()
-        out = np.zeros_like(self.q)
+        out = None
         for a, (la, qa) in enumerate(pts):
             w = 1.0
             for b, (lb, _) in enumerate(pts):
                 if b != a:
                     w *= (load - lb) / (la - lb)
-            out += w * qa
+            if out is None:
+                out = w * qa
+            else:
+                out += w * qa
         return out
 
     def _after_pending(self):
