@@ -561,3 +561,17 @@ def test_the_size_estimate_is_the_size_written(full, tmp_path):
     real = _series_bytes(str(tmp_path))
     assert 1 / 1.1 < per_state / (real / len(big.written)) < 1.1
     assert 1 / 1.5 < total / real < 1.5
+
+
+def test_the_size_estimate_counts_the_states_of_a_strain_controlled_run(tmp_path):
+    """Under strain control the event scheme records more states per event than under
+    stress control (an avalanche at every step): the estimate's state count (0.36 states
+    per estimated event beyond the output grid; 0.14 under stress control) is within
+    1.5 x of the states a strain-controlled run writes."""
+    cfg = small_config(nx=10, ny=10)
+    cfg.load.control, cfg.load.increments = "strain", 10
+    writer = SeriesWriter(str(tmp_path), ("vtu",))
+    res = run(cfg, observers=[writer])
+    states = _estimate(cfg, res, ["vtu"])[0]
+    assert len(writer.written) > 5 * 21                   # mostly event states, not the 21 of the grid
+    assert 1 / 1.5 < states / len(writer.written) < 1.5, (states, len(writer.written))

@@ -570,14 +570,14 @@ STATE_BYTES = {"vtu": (5.7e3, 45.1), "xdmf": (18.4e3, 85.7)}
 # budget.estimate_events (with E22 = sqrt(2) c0/ax, as ncdtruss run's word on events): the
 # geometric mean over runs of 6x6 .. 30x30 particles under stress control (0.09-0.21; the
 # estimate runs 1.2-3 x above the events counted, 0.33-0.45 states per counted event);
-# 0.39 under strain control (10x10), whose state count this undercounts by ~2 x
-STATES_PER_EVENT = 0.14
+# under strain control 0.32-0.40 over 6x6 .. 20x20, lambda 0.3-0.8, 10-100 increments
+STATES_PER_EVENT = {"stress": 0.14, "strain": 0.36}
 
 
 def estimate_size(cfg, particles, bonds, events=0):
     """(states, bytes per state, bytes) the time series of ``cfg`` will take, or None
     when it writes none. States: the output grid's (every ``output.every``-th), plus, for
-    the event scheme, :data:`STATES_PER_EVENT` per estimated attach/detach event
+    the event scheme, :data:`STATES_PER_EVENT` (of the control) per estimated attach/detach event
     (``events``, :func:`ncdtruss.budget.estimate_events`), a third more for the relaxed
     scheme's avalanche rounds; bytes per state: :data:`STATE_BYTES` for ``bonds`` bonds,
     scaled down for fewer fields. The state count is the uncertain part (within 1.3 x on
@@ -587,7 +587,7 @@ def estimate_size(cfg, particles, bonds, events=0):
         return None
     grid = (len(cfg.load.resolved_targets()) - 1) * cfg.load.increments + 1
     if cfg.scheme.name == "event":
-        grid = int(grid + STATES_PER_EVENT * events)
+        grid = int(grid + STATES_PER_EVENT[cfg.load.control] * events)
     elif cfg.scheme.name != "staggered":
         grid = int(grid * 4 / 3)
     states = grid // o.every + 1
