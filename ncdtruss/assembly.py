@@ -122,8 +122,9 @@ class Pattern:
         del row
         pw = TANGENT_POWER.astype(np.int8)[e]
         coef = TANGENT_SIGN.astype(np.int8)[e]
-        coef[pw == 1] *= s[pw == 1]
-        coef[pw == 2] *= s[pw == 2] * s[pw == 2]
+        for power in (1, 2):
+            on = pw == power
+            coef[on] *= s[on] ** power
         return take, coef
 
     def assemble_components(self, k, take, coef, extra_values=None, diag_shift=0.0) -> np.ndarray:

@@ -38,11 +38,9 @@ def lane_update(pairs, solve, d, radius, detach_strain, c0, state_index, blocked
     return detach, lengths, e_det, attach, blocked
 
 
-def lane_energy(d, d0, solve, c0) -> float:
-    """U (c0 ax) of the bonds in the solve (``solve``: their indices, or a mask)."""
-    if solve.dtype == bool:
-        solve = np.flatnonzero(solve)
-    return float(energy(d.take(solve), d0.take(solve), c0).sum())
+def lane_energy(d, d0, solve_idx, c0) -> float:
+    """U (c0 ax) of the bonds in the solve (``solve_idx``: their pair indices)."""
+    return float(energy(d.take(solve_idx), d0.take(solve_idx), c0).sum())
 
 
 def top_reaction(pairs, solve, d, nx, ny, c0, top) -> float:

@@ -282,9 +282,10 @@ class Lane(LaneBook):
     def _shift_path(self):
         """After the events at one load, the elastic path goes on from the state they
         left: the states of the path before them, moved by the change the events made
-        (q after − q before), predict the next step (the events change the path's
-        shape little; 1.3 instead of 2.9 Newton iterations for the step after an event
-        under strain control). Not across a change of the unknowns' layout."""
+        (q after − q before), predict the next step: the events change the path's
+        shape little (under strain control the prediction is ~700 × closer to the
+        step's equilibrium than the state alone; tests/test_batch.py). Not across a
+        change of the unknowns' layout."""
         if self.prev and len(self.q) == len(self.q_before) and len(self.prev[-1][1]) == len(self.q):
             dq = self.q - self.q_before
             if dq.any():
