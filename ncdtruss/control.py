@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 
 class StressControl:
     name = "stress"
@@ -38,6 +40,10 @@ class StressControl:
         sigma = self.sigma(st.load)
         return sigma * st.period, sigma
 
+    def predict(self, problem, q, old_load: float, load: float) -> None:
+        """Move the unknowns q of the equilibrium at ``old_load`` towards the one at
+        ``load`` before Newton starts (in place); under stress control they stay."""
+
     def descent_force(self, sigma: float, period: float) -> float:
         """The dead load F frozen at the start of a descent step."""
         return sigma * period
@@ -56,7 +62,8 @@ class StrainControl(StressControl):
         self.top = specimen.top
         self.top_flat = 2 * specimen.top + 1
         self.top_y0 = specimen.positions[specimen.top, 1].copy()
-        self.h0 = float(specimen.positions[specimen.top, 1].mean() - specimen.positions[specimen.bottom, 1].mean())
+        self.y_bottom = float(specimen.positions[specimen.bottom, 1].mean())
+        self.h0 = float(specimen.positions[specimen.top, 1].mean()) - self.y_bottom
 
     def apply(self, st, problem, load: float) -> None:
         """Set the load and move the top row to y0 + H0 (exp(ε22) − 1)."""
@@ -65,6 +72,16 @@ class StrainControl(StressControl):
         st.x[self.top, 1] = y
         if problem is not None:
             problem.set_prescribed(self.top_flat, y)
+
+    def predict(self, problem, q, old_load: float, load: float) -> None:
+        """The affine part of the strain increment: every free y moves away from the
+        bottom in proportion, y_b + (y − y_b) exp(ε − ε_old), as the top row does.
+        Moving the top row alone would start Newton with its bonds strained by about
+        Δε H / a_y (0.1 at 100 rows for Δε = 1e-3), far from the equilibrium."""
+        if load == old_load:
+            return
+        ys = np.flatnonzero(problem.dm.free_flat % 2 == 1)
+        q[ys] = self.y_bottom + (q[ys] - self.y_bottom) * math.exp(load - old_load)
 
     def sync(self, st, problem) -> None:
         problem.set_prescribed(self.top_flat, st.x[self.top, 1])

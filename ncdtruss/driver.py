@@ -119,6 +119,7 @@ class Run:
         self.notify("on_state", row)
 
     def notify_increment(self, done, total):
+        self.topology.save_jacobian(self.state)   # (a checkpoint may be taken here)
         self.notify("on_increment", done, total)
 
     # -- the load loop -------------------------------------------------------------------

@@ -50,6 +50,11 @@ DIRECT_MAX_DOFS = 30000
 KSP_RTOL = 1e-9
 KSP_MAX_IT = 1000
 SNES_DIVERGED_LINEAR_SOLVE = -3
+# Newton's Jacobian is kept (a chord step: the kept factorization, or under GAMG the kept
+# preconditioner) while |R| falls at least this much per iteration, across iterations and
+# load increments of one topology; a slower step refreshes it at the next iteration.
+# -ncd_chord_rate overrides (0: a new Jacobian at every iteration, plain Newton).
+CHORD_RATE = 0.1
 
 
 def linear_kind(linear: str, ndof: int, direct_max_dofs: int, processes: int = 1) -> str:
@@ -62,67 +67,9 @@ def linear_kind(linear: str, ndof: int, direct_max_dofs: int, processes: int = 1
     return "gamg" if big else "lu"
 
 
-class NewtonSolver:
-    """SNES + KSP of one topology.
-
-    problem : the :class:`~ncdtruss.problem.TrussProblem`
-    prefix  : PETSc options prefix (``ncd_``; the t = 0 moduli use ``ncd_moduli_``)
-    linear, direct_max_dofs : ``solver.linear`` and ``solver.direct_max_dofs``
-    comm    : the PETSc communicator of a distributed problem (None: COMM_SELF)
-    """
-
-    def __init__(self, problem, prefix=PREFIX, linear="auto", direct_max_dofs=DIRECT_MAX_DOFS, comm=None):
-        PETSc = get_petsc()
-        self.problem = p = problem
-        self.prefix = prefix
-        self.comm = comm if comm is not None and comm.getSize() > 1 else PETSc.COMM_SELF
-        self.kind = linear_kind(linear, p.ndof, int(direct_max_dofs), self.comm.getSize())
-        self.fell_back = False
-        self.sigma = 0.0
-        self.history = None
-        self._owned = []          # PETSc objects to destroy
-        self._snes = self._ksp_descent = self._is = self._scatter = self.A = None
-        self._nns = {}
-        if p.ndof > 0:
-            self._build()
-
-    # -- PETSc objects -------------------------------------------------------------
-    def _vec(self, n=None):
-        """A PETSc vector of the rows [lo, hi) of this process (serial: all)."""
-        PETSc = get_petsc()
-        p = self.problem
-        if self.comm.getSize() == 1:
-            v = PETSc.Vec().createSeq(p.ndof if n is None else n, comm=PETSc.COMM_SELF)
-        elif n is None:
-            v = PETSc.Vec().createMPI((p.hi - p.lo, p.ndof), comm=self.comm)
-        else:  # the first n unknowns (the particle block)
-            lo, hi = min(p.lo, n), min(p.hi, n)
-            v = PETSc.Vec().createMPI((hi - lo, n), comm=self.comm)
-        self._owned.append(v)
-        return v
-
-    def _build(self):
-        PETSc = get_petsc()
-        p = self.problem
-        local = None if p.partition is None else p.hi - p.lo
-        self.A = PetscMatrix(p.pattern, comm=self.comm, local_rows=local)
-        self._xv, self._rv, self._bv, self._sv = self._vec(), self._vec(), self._vec(), self._vec()
-        if p.partition is not None:
-            self._xn = PETSc.Vec().createSeq(len(p.needed), comm=PETSc.COMM_SELF)
-            is_need = PETSc.IS().createGeneral(p.needed.astype(PETSc.IntType), comm=PETSc.COMM_SELF)
-            self._scatter = PETSc.Scatter().create(self._xv, is_need, self._xn, None)
-            is_need.destroy()
-            self._owned += [self._xn, self._scatter]
-        snes = PETSc.SNES().create(comm=self.comm)
-        self._owned.append(snes)
-        snes.setOptionsPrefix(self.prefix)
-        snes.setType("newtonls")
-        snes.setTolerances(rtol=SNES_RTOL, atol=p.atol, stol=SNES_STOL, max_it=SNES_MAX_IT)
-        snes.setFunction(self._snes_function, self._rv)
-        snes.setJacobian(self._snes_jacobian, self.A.mat)
-        with options_defaults(snes.getKSP().getOptionsPrefix(), self._configure_ksp(snes.getKSP(), self.kind)):
-            snes.setFromOptions()
-        self._snes = snes
+class KspSetup:
+    """Mixin of :class:`NewtonSolver`: how its KSPs are configured for each linear solver
+    kind, GAMG's near-null space and field split, and the fallback to MUMPS."""
 
     def _configure_ksp(self, ksp, kind) -> dict:
         """Set the linear solver of ``ksp`` (its prefix set) to ``kind``; returns the
@@ -232,6 +179,81 @@ class NewtonSolver:
         self._use_mumps(ksp)
         self.fell_back = True
 
+
+class NewtonSolver(KspSetup):
+    """SNES + KSP of one topology.
+
+    problem : the :class:`~ncdtruss.problem.TrussProblem`
+    prefix  : PETSc options prefix (``ncd_``; the t = 0 moduli use ``ncd_moduli_``)
+    linear, direct_max_dofs : ``solver.linear`` and ``solver.direct_max_dofs``
+    comm    : the PETSc communicator of a distributed problem (None: COMM_SELF)
+    """
+
+    def __init__(self, problem, prefix=PREFIX, linear="auto", direct_max_dofs=DIRECT_MAX_DOFS, comm=None):
+        PETSc = get_petsc()
+        self.problem = p = problem
+        self.prefix = prefix
+        self.comm = comm if comm is not None and comm.getSize() > 1 else PETSc.COMM_SELF
+        self.kind = linear_kind(linear, p.ndof, int(direct_max_dofs), self.comm.getSize())
+        self.fell_back = False
+        self.sigma = 0.0
+        self.chord_rate = float(PETSc.Options(prefix).getReal("chord_rate", CHORD_RATE))
+        self._chord = self.chord_rate > 0   # this solve may keep the Jacobian
+        self._factored = False              # the matrix holds a Jacobian Newton's PC was set up with
+        self._kept = None
+        self.solves = 0                     # solves on this topology so far
+        # the first solve on a topology made by events relaxes them: plain Newton there
+        # (from a state off equilibrium a kept Jacobian can lead the iterates of an
+        # unstable avalanche to another equilibrium; measured in the descent-strain golden
+        # case); the following solves follow the elastic path and keep it
+        self.newton_first = True
+        self._prev_norm = np.inf
+        self.chord_steps = 0                # iterations of the last solve on a kept Jacobian
+        self.history = None
+        self._owned = []          # PETSc objects to destroy
+        self._snes = self._ksp_descent = self._is = self._scatter = self.A = None
+        self._nns = {}
+        if p.ndof > 0:
+            self._build()
+
+    # -- PETSc objects -------------------------------------------------------------
+    def _vec(self, n=None):
+        """A PETSc vector of the rows [lo, hi) of this process (serial: all)."""
+        PETSc = get_petsc()
+        p = self.problem
+        if self.comm.getSize() == 1:
+            v = PETSc.Vec().createSeq(p.ndof if n is None else n, comm=PETSc.COMM_SELF)
+        elif n is None:
+            v = PETSc.Vec().createMPI((p.hi - p.lo, p.ndof), comm=self.comm)
+        else:  # the first n unknowns (the particle block)
+            lo, hi = min(p.lo, n), min(p.hi, n)
+            v = PETSc.Vec().createMPI((hi - lo, n), comm=self.comm)
+        self._owned.append(v)
+        return v
+
+    def _build(self):
+        PETSc = get_petsc()
+        p = self.problem
+        local = None if p.partition is None else p.hi - p.lo
+        self.A = PetscMatrix(p.pattern, comm=self.comm, local_rows=local)
+        self._xv, self._rv, self._bv, self._sv = self._vec(), self._vec(), self._vec(), self._vec()
+        if p.partition is not None:
+            self._xn = PETSc.Vec().createSeq(len(p.needed), comm=PETSc.COMM_SELF)
+            is_need = PETSc.IS().createGeneral(p.needed.astype(PETSc.IntType), comm=PETSc.COMM_SELF)
+            self._scatter = PETSc.Scatter().create(self._xv, is_need, self._xn, None)
+            is_need.destroy()
+            self._owned += [self._xn, self._scatter]
+        snes = PETSc.SNES().create(comm=self.comm)
+        self._owned.append(snes)
+        snes.setOptionsPrefix(self.prefix)
+        snes.setType("newtonls")
+        snes.setTolerances(rtol=SNES_RTOL, atol=p.atol, stol=SNES_STOL, max_it=SNES_MAX_IT)
+        snes.setFunction(self._snes_function, self._rv)
+        snes.setJacobian(self._snes_jacobian, self.A.mat)
+        with options_defaults(snes.getKSP().getOptionsPrefix(), self._configure_ksp(snes.getKSP(), self.kind)):
+            snes.setFromOptions()
+        self._snes = snes
+
     # -- vectors <-> numpy -------------------------------------------------------------
     def _set(self, v, full):
         p = self.problem
@@ -255,8 +277,39 @@ class NewtonSolver:
         F.setArray(self.problem.residual_rows(x, period, self.sigma))
 
     def _snes_jacobian(self, snes, X, J, P):
+        """The Jacobian at X, or, under a direct solver, the kept one and its factorization
+        (a chord step) while the last step cut |R| by at least ``chord_rate``. (GAMG
+        gets a new matrix and preconditioner at every iteration: keeping its
+        preconditioner costs more Krylov iterations than its set-up, measured.)"""
+        fnorm = snes.getFunctionNorm()
+        slow = snes.getIterationNumber() > 0 and fnorm > self.chord_rate * self._prev_norm
+        self._prev_norm = fnorm
+        if self._chord and self._factored and not slow and self._direct():
+            self.chord_steps += 1
+            return              # the matrix unchanged: the PC keeps its factorization
         x, period = self.problem.state_from_needed(self._read(X))
-        self.A.set_values(self.problem.jacobian_rows(x, period, self.sigma))
+        self.keep_jacobian(x, period, self.sigma)
+
+    def _chord_allowed(self) -> bool:
+        return self.chord_rate > 0 and (self.solves > 0 or not self.newton_first)
+
+    def _direct(self) -> bool:
+        return self._snes.getKSP().getType() == "preonly"
+
+    def keep_jacobian(self, x, period, sigma):
+        """Assemble the Jacobian at positions x, period and load σ as the one Newton keeps."""
+        self.A.set_values(self.problem.jacobian_rows(x, period, sigma))
+        self._factored = True
+        self._kept = (np.array(x, float), float(period), float(sigma))
+
+    def checkpoint_jacobian(self):
+        """(x, period, σ) where the Jacobian Newton keeps into the next increment was
+        assembled, or None (none kept). Under MPI None: each process holds only the
+        positions its rows need (and two ranks are not bit-reproducible anyway), so a
+        restarted distributed run assembles a new one."""
+        if self.problem.partition is not None or not (self._factored and self.chord_rate > 0 and self._direct()):
+            return None
+        return self._kept
 
     # -- solves ---------------------------------------------------------------------------
     def solve(self, q0, sigma=0.0, history=False):
@@ -271,18 +324,27 @@ class NewtonSolver:
         if p.ndof == 0:
             return np.zeros(0), True, 1, 0
         snes = self._snes
-        for attempt in range(2):
+        self._chord = self._chord_allowed()
+        fell_back = False
+        for attempt in range(3):
             if history:
                 snes.setConvergenceHistory(length=SNES_MAX_IT + 1, reset=True)
             self._set(self._xv, q0)
+            self._prev_norm, self.chord_steps = np.inf, 0
             with np.errstate(all="ignore"):
                 snes.solve(None, self._xv)
             reason = snes.getConvergedReason()
             ksp = snes.getKSP()
-            if reason == SNES_DIVERGED_LINEAR_SOLVE and attempt == 0 and ksp.getType() != "preonly":
+            if reason == SNES_DIVERGED_LINEAR_SOLVE and not fell_back and ksp.getType() != "preonly":
                 self._fall_back(ksp)
+                fell_back = True
+                continue
+            if reason <= 0 and self.chord_steps:   # kept Jacobians in a failed solve: again as plain Newton
+                self._chord = False
                 continue
             break
+        self.solves += 1
+        self._chord = self._chord_allowed()
         its = snes.getIterationNumber()
         q = self._get_full(self._xv)
         if history:
@@ -318,6 +380,8 @@ class NewtonSolver:
         ksp = self._snes.getKSP() if newton_ksp else self._descent_ksp()
         if newton_ksp:
             ksp.setOperators(self.A.mat)
+            ksp.getPC().setReusePreconditioner(False)
+        self._factored = False        # the matrix no longer holds Newton's Jacobian
         self.A.set_values(data)
         ksp.setOperators(self.A.mat)
         self._set(self._bv, rhs)

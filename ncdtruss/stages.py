@@ -30,6 +30,7 @@ def solve_at(run, st, load) -> bool:
     if control.needs_load_path and not problem.top_loaded:
         no_load_path(run, st, problem, load)
     q0 = problem.pack(st.x, st.period)
+    control.predict(problem, q0, saved[2], load)
     q, ok, reason, its = solver.solve(q0, control.sigma(load))
     st.newton_its = its
     st.newton_total += its

@@ -35,6 +35,9 @@ class RunState:
                        the last recorded state (for observers)
     topology_x, topology_period : where the live topology's DOF map was built (None: no
                        live topology)
+    jacobian_x, jacobian_period, jacobian_sigma : where Newton's kept Jacobian was
+                       assembled (positions, L, σ; None: none kept), set between
+                       increments, so that a restart factors the same matrix
     moduli           : (E22, ν) at t = 0 once computed (None before)
     outcome, reason  : how the run ended (None while it runs)
     The counters are cumulative over the run.
@@ -67,6 +70,9 @@ class RunState:
     attached_since: List[Bonds] = field(default_factory=list)
     topology_x: Optional[np.ndarray] = None
     topology_period: float = math.nan
+    jacobian_x: Optional[np.ndarray] = None
+    jacobian_period: float = math.nan
+    jacobian_sigma: float = math.nan
     outcome: Optional[str] = None
     reason: str = ""
 

@@ -6,6 +6,8 @@ rebuilds the same map), and destroyed when the next update changes the bond set.
 """
 from __future__ import annotations
 
+import math
+
 from ._petsc import event
 from .newton import PREFIX, NewtonSolver
 from .problem import TrussProblem
@@ -53,6 +55,8 @@ class LiveTopology:
         if self.problem is None:
             st.topology_x, st.topology_period = st.x.copy(), st.period
             self._build(st.bonds, st.x, st.period)
+            # the run's first topology starts from the stress-free equilibrium of its bonds
+            self.solver.newton_first = st.position != (0, 0) or st.detachments + st.attachments > 0
         return self.problem, self.solver
 
     def _build(self, bonds, x, period):
@@ -64,7 +68,15 @@ class LiveTopology:
         if st.topology_x is None:
             return
         self._build(st.bonds, st.topology_x, st.topology_period)
+        self.solver.solves = 1       # (a live topology at a checkpoint has been solved on)
         control.sync(st, self.problem)
+        if st.jacobian_x is not None and self.problem.ndof > 0:
+            self.solver.keep_jacobian(st.jacobian_x, st.jacobian_period, st.jacobian_sigma)
+
+    def save_jacobian(self, st):
+        """Note in ``st`` where Newton's kept Jacobian was assembled (for a checkpoint)."""
+        kept = self.solver.checkpoint_jacobian() if self.solver is not None else None
+        st.jacobian_x, st.jacobian_period, st.jacobian_sigma = kept or (None, math.nan, math.nan)
 
     def drop(self, st):
         """The bond set changed: destroy the topology (counting a MUMPS fallback)."""

@@ -133,7 +133,7 @@ def test_auto_picks_direct_small_and_gamg_large():
     solver.destroy()
 
 
-def _log_counts(tmp_path, sets):
+def _log_counts(tmp_path, sets, petsc=()):
     """Run the CLI with -log_view; event name -> count, and the run's summary."""
     import subprocess
     import sys
@@ -143,7 +143,7 @@ def _log_counts(tmp_path, sets):
     cmd = [sys.executable, "-m", "ncdtruss", "run", "-q", "-o", str(tmp_path)]
     for s in sets:
         cmd += ["--set", s]
-    p = subprocess.run(cmd + ["-log_view"], capture_output=True, text=True, timeout=300)
+    p = subprocess.run(cmd + ["-log_view", *petsc], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr[-2000:]
     counts = {}
     for line in p.stdout.splitlines():
@@ -165,9 +165,14 @@ def test_factorization_and_amg_hierarchy_are_reused_while_the_topology_lives(tmp
     assert its >= 12
     if linear == "lu":
         # one symbolic factorization for Newton's KSP and one for the moduli's solve;
-        # one numeric factorization per Newton iteration (+ the moduli's)
+        # Newton keeps its one numeric factorization over all 12 increments of the elastic
+        # lattice (its chord cuts |R| tenfold per step) ...
         assert counts["MatLUFactorSym"] == 2
-        assert counts["MatLUFactorNum"] == its + 1
+        assert counts["MatLUFactorNum"] == 2
+        # ... and plain Newton (-ncd_chord_rate 0) factors once per iteration (+ the moduli's)
+        counts, s = _log_counts(tmp_path / "newton", sets, ["-ncd_chord_rate", "0"])
+        assert counts["MatLUFactorSym"] == 2
+        assert counts["MatLUFactorNum"] == s["newton_iterations"] + 1 < its
     else:
         # the interpolation: built once, the moduli's solve shares Newton's KSP
         assert counts["PCGAMGProl"] == 1

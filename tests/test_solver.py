@@ -40,9 +40,10 @@ def test_newton_converges_quadratically():
     sp = generate(10, 10, 0.6, seed=7)
     bonds = initial_bonds(sp.positions, sp.period0, interaction_radius(1.1, 1, 1))
     problem, solver = build(sp, bonds, sp.positions, sp.period0)
+    solver.chord_rate = 0.0       # plain Newton: a new Jacobian at every iteration
     try:
         q, ok, reason, its = solver.solve(problem.pack(sp.positions, sp.period0), -0.04, history=True)
-        assert ok
+        assert ok and solver.chord_steps == 0
         r = solver.history
         r = r[r > 1e-12]          # above the round-off floor
         assert len(r) >= 4
@@ -51,6 +52,46 @@ def test_newton_converges_quadratically():
         assert 1.8 <= p <= 2.3, p
     finally:
         solver.destroy()
+
+
+def test_chord_steps_keep_the_factorization_and_reach_newtons_answer():
+    """The default keeps Newton's Jacobian (and its LU) while |R| falls tenfold per step,
+    within a solve and into the next one: the same equilibrium as plain Newton, every
+    kept-Jacobian step at least tenfold, and fewer factorizations."""
+    sp = generate(10, 10, 0.6, seed=7)
+    bonds = initial_bonds(sp.positions, sp.period0, interaction_radius(1.1, 1, 1))
+    q0 = None
+    answers, assembled = {}, {}
+    for rate in (0.0, 0.1):
+        problem, solver = build(sp, bonds, sp.positions, sp.period0)
+        solver.chord_rate = rate
+        count = [0]
+        keep = solver.keep_jacobian
+
+        def counting(*a, keep=keep, count=count):
+            count[0] += 1
+            return keep(*a)
+
+        solver.keep_jacobian = counting
+        try:
+            q0 = problem.pack(sp.positions, sp.period0)
+            out, steps = [], []
+            for sigma in (-0.02, -0.021, -0.022):
+                q, ok, reason, its = solver.solve(q0 if not out else out[-1], sigma, history=True)
+                assert ok
+                out.append(q)
+                steps.append((its, solver.chord_steps, solver.history.copy()))
+            answers[rate], assembled[rate] = out, (count[0], steps)
+        finally:
+            solver.destroy()
+    for a, b in zip(answers[0.0], answers[0.1]):
+        assert np.abs(a - b).max() <= 1e-9 * np.abs(a).max()
+    n_newton, _ = assembled[0.0]
+    n_chord, steps = assembled[0.1]
+    assert n_chord < n_newton / 2, (n_chord, n_newton)
+    its, chord, r = steps[1]               # the next load: its first step is on the kept Jacobian
+    assert chord >= 1
+    assert r[1] <= 0.1 * r[0]
 
 
 def three_particle(xs, cells, ny=2):

@@ -4,7 +4,8 @@ A checkpoint (``checkpoint.npz`` in the run directory) is taken between two load
 increments and holds the run's :class:`~ncdtruss.state.RunState` whole (every field of
 the dataclass: positions, period, bonds with rest lengths and birth states, the
 re-attach block list, the records and the event log so far, the counters, the position
-in the load history, and where the live topology's DOF map was built) plus the specimen.
+in the load history, where the live topology's DOF map was built and where Newton's kept
+Jacobian was assembled) plus the specimen.
 A restarted run therefore repeats the uninterrupted run's arithmetic exactly: its
 records are equal bit for bit.
 
@@ -76,7 +77,7 @@ def state_from_arrays(z: dict) -> RunState:
             kw[name] = b if name == "bonds" else ([b] if len(b) else [])
         elif name in z:
             a = z[name]
-            kw[name] = a.copy() if a.ndim and name in ("x", "blocked", "topology_x") else \
+            kw[name] = a.copy() if a.ndim and name in ("x", "blocked", "topology_x", "jacobian_x") else \
                 tuple(a.tolist()) if a.ndim else a.item()
     return RunState(**kw)
 
