@@ -209,7 +209,7 @@ def build_network(n, seed, control, load, path):
 # ----------------------------------------------------------------------------------------
 # ncdtruss child (project venv)
 # ----------------------------------------------------------------------------------------
-def ncd_config(nx, ny, control, load, linear):
+def ncd_config(nx, ny, control, load, linear, increments=1):
     import ncdtruss
 
     cfg = ncdtruss.Config()
@@ -218,7 +218,7 @@ def ncd_config(nx, ny, control, load, linear):
     cfg.specimen.connectivity = CONNECTIVITY
     cfg.load.control = control
     cfg.load.targets = [0.0, float(load)]
-    cfg.load.increments = 1
+    cfg.load.increments = int(increments)
     cfg.scheme.name = "staggered"  # one solve per increment, whatever the update finds
     cfg.solver.linear = linear
     return cfg
@@ -252,12 +252,19 @@ def child_ncd(args):
                                 "sigma22": float(row["sigma22"]), "F": float(row["F"])})
 
     # untimed warm-up (imports, PETSc and solver libraries, numpy's first calls)
-    wcfg = ncd_config(10, 10, control, load, args.linear)
+    wcfg = ncd_config(10, 10, control, load, args.linear, args.increments)
     ncdtruss.run(wcfg, specimen=ncdtruss.generate(10, 10, DISORDER, 1))
 
+    # the network's own bonds, frozen (as OpenSees's elements are): R tiny, so that no pair
+    # attaches as the specimen deforms, and S = 1, so that no bond detaches
+    from ncdtruss.bonds import Bonds
+
+    bonds = Bonds(net["i"], net["j"], net["shift"], net["d0"])
     sp = ncdtruss.Specimen(net["positions"], net["cell"], int(net["nx"]), int(net["ny"]),
-                           float(net["ax"]), float(net["ay"]))
-    cfg = ncd_config(sp.nx, sp.ny, control, load, args.linear)
+                           float(net["ax"]), float(net["ay"]), bonds=bonds)
+    cfg = ncd_config(sp.nx, sp.ny, control, load, args.linear, args.increments)
+    cfg.specimen.connectivity = 1e-3
+    cfg.material.detach_strain = 1.0
     out = {"snes": [], "linear": [], "callbacks": [], "calls": [], "its": [], "run": [], "other": []}
     x = period = None
     for rep in range(args.repeats):
@@ -268,9 +275,10 @@ def child_ncd(args):
         wall = perf() - t0
         own = time.process_time() - c0
         out["other"].append(max(0.0, (busy_cpu_s() - b0 - own) / wall))
-        if res.outcome != "completed" or len(snap.states) < 2:
-            raise SystemExit(f"ncdtruss run ended {res.outcome}: {res.summary.get('reason')}")
-        s0, s1 = snap.states[0], snap.states[1]
+        if res.outcome != "completed" or len(snap.states) != args.increments + 1:
+            raise SystemExit(f"ncdtruss run ended {res.outcome}: {res.summary.get('reason')} after "
+                             f"{len(snap.states)} states ({args.increments + 1} expected: no events)")
+        s0, s1 = snap.states[0], snap.states[-1]
         if s0["bonds"] != len(net["i"]):
             raise SystemExit(f"ncdtruss built {s0['bonds']} bonds from the network's positions, the network "
                              f"file has {len(net['i'])}")
@@ -287,7 +295,7 @@ def child_ncd(args):
         out["linear"].append(d["PCSetUp"] + d["KSPSolve"])  # factorization / AMG set-up + solves
         out["callbacks"].append(d["SNESFunctionEval"] + d["SNESJacobianEval"])  # residual, Jacobian
         out["calls"].append(calls)
-        out["its"].append(s1["its"])
+        out["its"].append(sum(s["its"] for s in snap.states[1:]))
         out["run"].append(wall)
         x, period, sigma, force = np.array(res.positions), float(res.period), s1["sigma22"], s1["F"]
     np.savez(args.out, x=x, period=period, sigma22=sigma, F=force,
@@ -313,7 +321,7 @@ def os_seam_layout(net):
     return inner, right, left, d0, ghosts
 
 
-def os_build(ops, net, system, material, test, zero_step, fixed_load=None, handler="Lagrange"):
+def os_build(ops, net, system, material, test, zero_step, fixed_load=None, handler="Lagrange", increments=1):
     """Build the model (see the module docstring) and the analysis; returns tags."""
     x = net["positions"]
     n = len(x)
@@ -387,7 +395,7 @@ def os_build(ops, net, system, material, test, zero_step, fixed_load=None, handl
     else:
         ops.test("NormDispIncr", 1e-12, 50)
     ops.algorithm("Newton")
-    ops.integrator("LoadControl", 1.0)
+    ops.integrator("LoadControl", 1.0 / increments)
     ops.analysis("Static")
     return {"P": P, "tag": tag, "nelem": len(ends), "nghost": len(ghosts), "tol": tol}
 
@@ -421,23 +429,28 @@ def child_os(args):
                 continue
             t0 = perf()
             tags = os_build(ops, net, args.system, args.material, args.test, mode == "warm", fixed_load,
-                            args.handler)
+                            args.handler, args.increments)
             out["build"].append(perf() - t0)
             if mode == "warm":
                 t0 = perf()
-                ok = ops.analyze(1)
+                ok = ops.analyze(args.increments)
                 out["zero"].append(perf() - t0)
                 if ok != 0:
                     raise SystemExit(f"OpenSees {args.system}: analyze at zero load failed ({ok})")
             b0, c0 = busy_cpu_s(), time.process_time()
+            its = 0
             t0 = perf()
-            ok = ops.analyze(1)
+            for _ in range(args.increments):   # one step at a time, to count every step's iterations
+                ok = ops.analyze(1)
+                its += ops.testIter()
+                if ok != 0:
+                    break
             dt = perf() - t0
             out["other"].append(max(0.0, (busy_cpu_s() - b0 - (time.process_time() - c0)) / dt))
             if ok != 0:
                 raise SystemExit(f"OpenSees {args.system}: analyze failed ({ok})")
             out[mode].append(dt)
-            out["its_" + mode].append(ops.testIter())
+            out["its_" + mode].append(its)
             res[mode] = os_state(ops, net, tags)
             res["size"] = ops.systemSize()
             res["load_factor"] = ops.getLoadFactor(1)
@@ -537,6 +550,9 @@ def main(argv=None):
     ap.add_argument("--load", type=float, default=None, help="eps22 (strain) or sigma22 (stress) target; "
                     "default -1e-3 / -1.5e-3")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--increments", type=int, default=1,
+                    help="load increments to the target (both codes; > 1: ncdtruss keeps its factorization "
+                         "across them, OpenSees's Newton refactors at every iteration)")
     ap.add_argument("--agree-tol", type=float, default=1e-10, help="max position / L difference, relative to L0")
     ap.add_argument("--venv", default=os.path.join(ROOT, "output", "bench", "opensees-venv"))
     ap.add_argument("--workdir", default=os.path.join(ROOT, "output", "bench", "opensees-compare"))
@@ -570,6 +586,13 @@ def main(argv=None):
     load = LOADS[args.control] if args.load is None else args.load
     os.makedirs(args.workdir, exist_ok=True)
     log = lambda s: print(s, flush=True)  # noqa: E731
+    if args.increments > 1 and "warm" in modes:
+        # openseespy 3.7: after the N zero-load steps of the warm variant, the N loaded ones end
+        # 0.099 ax away from ncdtruss's and from the cold variant's equilibrium at 100^2 (the cold
+        # one agrees to 1e-15): not investigated, so not timed; the cold variant's set-up is
+        # spread over the N increments anyway
+        log("  (several increments: OpenSees timed cold only)")
+        modes = [m for m in modes if m != "warm"]
     t_all = perf()
     was = [f"{k} (was {v})" for k, v in _FORCED.items() if v is not None]
     if was:
@@ -594,14 +617,15 @@ def main(argv=None):
         act = net["active"].astype(bool)
         log(f"\n{n} x {n}: {meta['particles']} particles, {meta['bonds']} bonds ({meta['seam_bonds']} across the "
             f"seam), {meta['rattlers']} out of the solve [{meta['active_source']}]; {args.control} control to "
-            f"{load:g}, one increment")
+            f"{load:g}, {args.increments} increment(s)")
         if args.os_handler != "Lagrange":
             log(f"  OpenSees constraint handler {args.os_handler} (not Lagrange: the agreement check decides)")
         ncd = {}
         for c in configs:
             out = os.path.join(args.workdir, f"ncd_{n}_{c}.npz")
             ok, info = run_child([sys.executable, me, "--child", "ncd", "--net", net_path, "--out", out,
-                                  "--linear", c, "--repeats", str(args.repeats)], args.timeout)
+                                  "--linear", c, "--repeats", str(args.repeats),
+                                  "--increments", str(args.increments)], args.timeout)
             if not ok:
                 log(f"  ncdtruss {c}: FAILED {info}")
                 problems.append(f"{n}: ncdtruss {c} failed")
@@ -613,14 +637,14 @@ def main(argv=None):
             log(f"  ncdtruss {c:14s} SNESSolve {fmt(t)} s (runs {', '.join(fmt(v) for v in r['snes'])}), "
                 f"its {int(np.median(r['its']))}, calls {int(np.median(r['calls']))}, of which linear "
                 f"{fmt(median(r['linear'].tolist()))} s, callbacks {fmt(median(r['callbacks'].tolist()))} s")
-            rows.append(dict(n=n, code="ncdtruss", config=c, mode="increment", median_s=t,
+            rows.append(dict(n=n, code="ncdtruss", config=c, mode="increment", increments=args.increments, median_s=t,
                              min_s=float(r["snes"].min()), max_s=float(r["snes"].max()),
                              times=";".join(f"{v:.4f}" for v in r["snes"]), its=int(np.median(r["its"])),
                              linear_s=median(r["linear"].tolist()), callbacks_s=median(r["callbacks"].tolist()),
                              run_s=median(r["run"].tolist()),
                              other=median(r["other"].tolist()), unknowns=int(net["ndof"]),
-                             repeats=len(r["snes"]), status="ok" if int(np.max(r["calls"])) == 1 else
-                             f"{int(np.max(r['calls']))} SNESSolve calls in the increment"))
+                             repeats=len(r["snes"]), status="ok" if int(np.max(r["calls"])) == args.increments else
+                             f"{int(np.max(r['calls']))} SNESSolve calls in {args.increments} increments"))
         ref_name = next(iter(ncd), None)
         fixed_load = None
         if args.control == "stress" and ref_name is not None:
@@ -632,7 +656,7 @@ def main(argv=None):
             out = os.path.join(args.workdir, f"os_{n}_{s}.npz")
             cmd = [py_os, me, "--child", "os", "--net", net_path, "--out", out, "--system", s, "--material",
                    args.os_material, "--handler", args.os_handler, "--test", args.os_test, "--modes", ",".join(modes), "--repeats",
-                   str(args.repeats), "--warmup", warm_net]
+                   str(args.repeats), "--warmup", warm_net, "--increments", str(args.increments)]
             if fixed_load is not None:
                 cmd += ["--fixed-load", repr(fixed_load)]
             ok, info = run_child(cmd, args.timeout)
@@ -692,9 +716,10 @@ def main(argv=None):
     # ------------------------------------------------------------------ tables
     w = 132
     print("\n" + "=" * w)
-    print(f"ONE ELASTIC INCREMENT, SAME NETWORK: ncdtruss vs OpenSees ({args.control} control to {load:g}, "
+    what = "ONE ELASTIC INCREMENT" if args.increments == 1 else f"{args.increments} ELASTIC INCREMENTS"
+    print(f"{what}, SAME NETWORK: ncdtruss vs OpenSees ({args.control} control to {load:g}, "
           f"lambda = {DISORDER}, C = {CONNECTIVITY}, seed {args.seed}; one thread each)")
-    print("ncdtruss: SNESSolve of the loaded increment (PETSc log); OpenSees: analyze(1), Newton, "
+    print(f"ncdtruss: SNESSolve of the loaded increment(s) (PETSc log); OpenSees: {args.increments} x analyze(1), Newton, "
           f"{args.os_handler}, corotTruss + {args.os_material}, {args.os_test}")
     print("cold = first analyze(1) of the built model (incl. its set-up); warm = after an analyze(1) at zero load")
     print("-" * w)

@@ -96,9 +96,9 @@ class SolverConfig:
     continuation_steps: int = 20000  # bound on damped descent steps at one load
     linear: str = "auto"         # linear solver: "lu" (PETSc's, serial), "mumps", "gamg" (GMRES +
                                  # smoothed-aggregation AMG, rigid-body near-null space, MUMPS
-                                 # fallback), "auto": LU up to direct_max_dofs unknowns, GAMG above
+                                 # fallback), "auto": LU up to 4000 unknowns, MUMPS up to direct_max_dofs, GAMG above
                                  # (MUMPS instead of LU on several MPI ranks)
-    direct_max_dofs: int = 30000  # "auto": largest system solved directly (~120 x 120 particles)
+    direct_max_dofs: int = 500000  # "auto": largest system solved directly (~500 x 500 particles)
     engine: str = "auto"         # "auto": the event scheme of a serial run with a direct solve goes through
                                  # the batch engine (ncdtruss.batch; ensembles batch their specimens);
                                  # "snes": always the scalar path (SNES, every -ncd_snes_* option)

@@ -25,8 +25,9 @@ gamg  : GMRES + smoothed-aggregation AMG with the rigid-body modes of the curren
         and L its own one-unknown block (multiplicative field split). The interpolation is
         reused while the topology lives. A failed Krylov solve falls back to MUMPS for the
         rest of this topology.
-auto  : LU up to ``direct_max_dofs`` unknowns, GAMG above (MUMPS instead of LU on several
-        MPI ranks, PETSc's LU being serial).
+auto  : PETSc's LU up to LU_MAX_DOFS (4000) unknowns, MUMPS up to ``direct_max_dofs``
+        (500 000), GAMG above (MUMPS instead of LU on several MPI ranks, PETSc's LU being
+        serial).
 """
 from __future__ import annotations
 
@@ -42,10 +43,12 @@ PREFIX = "ncd_"
 SNES_RTOL = 1e-10
 SNES_STOL = 1e-14
 SNES_MAX_IT = 50
-# solver.linear = "auto": direct below this many unknowns, GAMG above. benchmarks/scaling.py,
-# one loading increment: LU (AMD) 0.71 s, GAMG 0.65 s at 10^4 particles (2e4 unknowns);
-# 14.8 s against 7.5 s at 10^5 (docs/scaling.md)
-DIRECT_MAX_DOFS = 30000
+# solver.linear = "auto" (benchmarks/scaling.py, one loading increment, docs/scaling.md):
+# PETSc's LU up to LU_MAX_DOFS unknowns (10^3 particles: 0.016 s, MUMPS 0.017 s), MUMPS up to
+# direct_max_dofs (10^4: 0.26 s against GAMG 0.30 s and LU 0.36 s; 10^5: 2.6 s against GAMG
+# 4.4 s and LU 8.8 s, with twice GAMG's memory), GAMG above (10^6: not measured against MUMPS)
+LU_MAX_DOFS = 4000
+DIRECT_MAX_DOFS = 500000
 # GAMG's Krylov solve: tight enough that Newton keeps its quadratic rate to its atol
 KSP_RTOL = 1e-9
 KSP_MAX_IT = 1000
@@ -64,7 +67,9 @@ def linear_kind(linear: str, ndof: int, direct_max_dofs: int, processes: int = 1
         return "gamg" if linear == "gamg" or (linear == "auto" and big) else "mumps"
     if linear != "auto":
         return linear
-    return "gamg" if big else "lu"
+    if big:
+        return "gamg"
+    return "lu" if ndof <= LU_MAX_DOFS else "mumps"
 
 
 class KspSetup:

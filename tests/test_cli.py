@@ -67,7 +67,7 @@ def test_cli_help_lists_every_key_with_its_default_and_the_petsc_options():
     for sec in dataclasses.fields(Config):
         for f in dataclasses.fields(sec.type if not isinstance(sec.type, str) else type(getattr(Config(), sec.name))):
             assert f"{f.name}=" in text, f"{sec.name}.{f.name} missing from run --help"
-    assert 'linear="auto"' in text and "direct_max_dofs=30000" in text
+    assert 'linear="auto"' in text and "direct_max_dofs=500000" in text
     assert "targets=[0,-0.015,0] (stress) or [0,-0.03,0] (strain)" in text
 
 

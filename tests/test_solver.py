@@ -182,3 +182,18 @@ def test_von_mises_truss_under_stress_control():
             assert x[1, 0] == pytest.approx(2 * w, rel=1e-9)
     finally:
         solver.destroy()
+
+
+def test_auto_solver_is_lu_then_mumps_then_gamg():
+    """solver.linear = "auto" by the unknowns (docs/scaling.md): PETSc's LU for small
+    systems, MUMPS up to direct_max_dofs, GAMG above; MUMPS or GAMG on several ranks."""
+    from ncdtruss.newton import LU_MAX_DOFS, linear_kind
+
+    assert linear_kind("auto", 200, 500000) == "lu"
+    assert linear_kind("auto", LU_MAX_DOFS, 500000) == "lu"
+    assert linear_kind("auto", LU_MAX_DOFS + 1, 500000) == "mumps"
+    assert linear_kind("auto", 500000, 500000) == "mumps"
+    assert linear_kind("auto", 500001, 500000) == "gamg"
+    assert linear_kind("auto", 2000, 1000) == "gamg"           # a user's lower direct limit
+    assert linear_kind("auto", 200, 500000, processes=2) == "mumps"
+    assert linear_kind("lu", 10 ** 6, 500000) == "lu"

@@ -7,6 +7,11 @@ configurations and returns their results in order. The engine is in
 """
 from __future__ import annotations
 
+# the largest specimen (unknowns) the batch engine takes: its lanes factor with PETSc's LU
+# (this was "auto"'s direct limit when the engine was measured; against the scalar path's
+# MUMPS between 4000 and 30 000 unknowns it has not been measured)
+BATCH_MAX_DOFS = 30000
+
 
 def eligible(cfg, comm=None, restart=False) -> bool:
     """Whether ``cfg``'s run goes through the batch engine (``solver.engine = "auto"``)."""
@@ -19,7 +24,7 @@ def eligible(cfg, comm=None, restart=False) -> bool:
     if cfg.solver.linear not in ("auto", "lu") or cfg.output.checkpoint_every > 0:
         return False
     s = cfg.specimen
-    if not s.positions and not s.network and 2 * s.nx * s.ny + 1 > cfg.solver.direct_max_dofs:
+    if not s.positions and not s.network and 2 * s.nx * s.ny + 1 > min(cfg.solver.direct_max_dofs, BATCH_MAX_DOFS):
         return False
     # a user's own options for ncdtruss's SNES and KSP: the scalar path reads them
     opts = get_petsc().Options().getAll()
