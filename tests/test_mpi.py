@@ -1,5 +1,6 @@
 """One specimen distributed over two MPI processes (``mpiexec -n 2 ncdtruss run``):
-its records must equal the serial run's to 1e-10 (relative to each column's scale), its
+its records must equal the serial run's to 1e-10 (relative to each column's scale; the
+event scheme's to 1e-8, its event loads being found to 1e-9 of the branch), its
 events must be the same events, and only rank 0 writes, but for the time series' VTU
 pieces, one per rank, which put together are the serial run's states."""
 import os
@@ -34,7 +35,16 @@ CASES = {
     "staggered-strain": ["load.control=strain", "scheme.name=staggered", "specimen.nx=12",
                          "specimen.ny=16", "load.increments=40"],
     "gamg": ["solver.linear=gamg", "specimen.nx=12", "specimen.ny=12", "load.increments=30", "scheme.name=relaxed"],
+    # the default scheme, exact: under MPI it runs on the scalar (SNES) path, so the serial run does too
+    "event-stress": ["scheme.name=event", "solver.engine=snes"],
+    "event-strain": ["scheme.name=event", "solver.engine=snes", "load.control=strain", "load.increments=20",
+                     "specimen.nx=8", "specimen.ny=12"],
 }
+
+
+# relative to each column's scale: the event scheme's event loads agree to its root
+# tolerance (scheme.load_tol = 1e-9 of the branch), not to the solver's
+TOLERANCE = {"event-stress": 1e-8, "event-strain": 1e-8}
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
@@ -49,7 +59,7 @@ def test_two_ranks_give_the_serial_records(tmp_path, case):
         x, y = np.asarray(a[k]), np.asarray(b[k])
         if x.dtype.kind == "f":
             scale = np.abs(x).max() or 1.0
-            assert np.abs(x - y).max() <= 1e-10 * scale, (k, np.abs(x - y).max() / scale)
+            assert np.abs(x - y).max() <= TOLERANCE.get(case, 1e-10) * scale, (k, np.abs(x - y).max() / scale)
         else:
             assert np.array_equal(x, y), k
     ea, eb = read_table(str(tmp_path / "serial" / "events.csv")), read_table(str(tmp_path / "mpi" / "events.csv"))
