@@ -46,17 +46,19 @@ SNES_MAX_IT = 50
 # solver.linear = "auto" (benchmarks/scaling.py, one loading increment, docs/scaling.md):
 # PETSc's LU up to LU_MAX_DOFS unknowns (10^3 particles: 0.016 s, MUMPS 0.017 s), MUMPS up to
 # direct_max_dofs (10^4: 0.26 s against GAMG 0.30 s and LU 0.36 s; 10^5: 2.6 s against GAMG
-# 4.4 s and LU 8.8 s, with twice GAMG's memory), GAMG above (10^6: not measured against MUMPS)
+# 4.4 s and LU 8.8 s, with twice GAMG's memory), GAMG above (10^6: GAMG 40.0 s and 5.0 GB,
+# MUMPS 46.7 s and 11.5 GB)
 LU_MAX_DOFS = 4000
 DIRECT_MAX_DOFS = 500000
 # GAMG's Krylov solve: tight enough that Newton keeps its quadratic rate to its atol
 KSP_RTOL = 1e-9
 KSP_MAX_IT = 1000
 SNES_DIVERGED_LINEAR_SOLVE = -3
-# Newton's Jacobian is kept (a chord step: the kept factorization, or under GAMG the kept
-# preconditioner) while |R| falls at least this much per iteration, across iterations and
-# load increments of one topology; a slower step refreshes it at the next iteration.
-# -ncd_chord_rate overrides (0: a new Jacobian at every iteration, plain Newton).
+# Under a direct solver Newton's Jacobian and its factorization are kept (a chord step)
+# while |R| falls at least this much per iteration, across iterations and load increments
+# of one topology; a slower step refreshes it at the next iteration. -ncd_chord_rate
+# overrides (0: a new Jacobian at every iteration, plain Newton). The batch engine's lanes
+# use the same rate.
 CHORD_RATE = 0.1
 
 
@@ -331,6 +333,7 @@ class NewtonSolver(KspSetup):
         snes = self._snes
         self._chord = self._chord_allowed()
         fell_back = False
+        its = 0
         for attempt in range(3):
             if history:
                 snes.setConvergenceHistory(length=SNES_MAX_IT + 1, reset=True)
@@ -339,6 +342,7 @@ class NewtonSolver(KspSetup):
             with np.errstate(all="ignore"):
                 snes.solve(None, self._xv)
             reason = snes.getConvergedReason()
+            its += snes.getIterationNumber()    # (every attempt's iterations count)
             ksp = snes.getKSP()
             if reason == SNES_DIVERGED_LINEAR_SOLVE and not fell_back and ksp.getType() != "preonly":
                 self._fall_back(ksp)
@@ -350,7 +354,6 @@ class NewtonSolver(KspSetup):
             break
         self.solves += 1
         self._chord = self._chord_allowed()
-        its = snes.getIterationNumber()
         q = self._get_full(self._xv)
         if history:
             self.history = np.asarray(snes.getConvergenceHistory()[0], float)

@@ -22,13 +22,12 @@ import numpy as np
 
 from .._petsc import event
 from ..moduli import initial_moduli
-from ..newton import SNES_MAX_IT, SNES_RTOL, SNES_STOL
+from ..newton import CHORD_RATE, SNES_MAX_IT, SNES_RTOL, SNES_STOL  # (a slower chord step: refactor at the next)
 from ..outcomes import INTERRUPTED
 from ..state import RunEnded
 from .arrays import BatchArrays
 from .scheme import Lane
 
-CHORD_RATE = 0.1     # a chord step that does not cut |R| tenfold: refactor at the next one
 
 
 class Engine:
