@@ -216,6 +216,7 @@ class NewtonSolver(KspSetup):
         self.newton_first = True
         self._prev_norm = np.inf
         self.chord_steps = 0                # iterations of the last solve on a kept Jacobian
+        self._last_kept = False             # the last iteration's Jacobian was the kept one
         self.history = None
         self._owned = []          # PETSc objects to destroy
         self._snes = self._ksp_descent = self._is = self._scatter = self.A = None
@@ -291,7 +292,8 @@ class NewtonSolver(KspSetup):
         fnorm = snes.getFunctionNorm()
         slow = snes.getIterationNumber() > 0 and fnorm > self.chord_rate * self._prev_norm
         self._prev_norm = fnorm
-        if self._chord and self._factored and not slow and self._direct():
+        self._last_kept = self._chord and self._factored and not slow and self._direct()
+        if self._last_kept:
             self.chord_steps += 1
             return              # the matrix unchanged: the PC keeps its factorization
         x, period = self.problem.state_from_needed(self._read(X))
@@ -338,7 +340,7 @@ class NewtonSolver(KspSetup):
             if history:
                 snes.setConvergenceHistory(length=SNES_MAX_IT + 1, reset=True)
             self._set(self._xv, q0)
-            self._prev_norm, self.chord_steps = np.inf, 0
+            self._prev_norm, self.chord_steps, self._last_kept = np.inf, 0, False
             with np.errstate(all="ignore"):
                 snes.solve(None, self._xv)
             reason = snes.getConvergedReason()
@@ -348,7 +350,9 @@ class NewtonSolver(KspSetup):
                 self._fall_back(ksp)
                 fell_back = True
                 continue
-            if reason <= 0 and self.chord_steps:   # kept Jacobians in a failed solve: again as plain Newton
+            if reason <= 0 and self._last_kept:
+                # it failed on a kept Jacobian: again as plain Newton (one that failed on
+                # new Jacobians, as plain Newton would, is not repeated)
                 self._chord = False
                 continue
             break

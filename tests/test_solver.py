@@ -197,3 +197,27 @@ def test_auto_solver_is_lu_then_mumps_then_gamg():
     assert linear_kind("auto", 2000, 1000) == "gamg"           # a user's lower direct limit
     assert linear_kind("auto", 200, 500000, processes=2) == "mumps"
     assert linear_kind("lu", 10 ** 6, 500000) == "lu"
+
+
+def test_a_solve_that_fails_on_a_kept_jacobian_is_repeated_as_plain_newton():
+    """A chord that cannot converge within the iteration limit (here: never refreshed,
+    and a far load) does not fail the solve: it is repeated from q0 as plain Newton, and
+    the iterations of both attempts are counted."""
+    sp = generate(10, 10, 0.6, seed=7)
+    bonds = initial_bonds(sp.positions, sp.period0, interaction_radius(1.1, 1, 1))
+    problem, solver = build(sp, bonds, sp.positions, sp.period0)
+    try:
+        q0 = problem.pack(sp.positions, sp.period0)
+        q1, ok, _, _ = solver.solve(q0, -0.001)           # its Jacobian is kept
+        assert ok
+        solver._snes.setTolerances(max_it=6)
+        solver.chord_rate = 1e9                            # never refreshed: a pure chord
+        q, ok, reason, its = solver.solve(q1, -0.04)
+        assert ok and reason > 0
+        assert solver.chord_steps == 0                     # the answer is plain Newton's
+        assert its > 6                                     # the failed attempt's 6 counted too
+        solver.chord_rate = 0.0
+        q_ref, ok_ref, _, _ = solver.solve(q1, -0.04)
+        assert ok_ref and np.abs(q - q_ref).max() <= 1e-9 * np.abs(q_ref).max()
+    finally:
+        solver.destroy()
