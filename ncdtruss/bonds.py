@@ -86,6 +86,13 @@ def pair_keys(i, j, shift, n: int) -> np.ndarray:
     return (np.asarray(i, np.int64) * n + np.asarray(j, np.int64)) * 3 + (np.asarray(shift, np.int64) + 1)
 
 
+def decode_keys(keys, n):
+    """(i, j, shift) of int64 pair keys (:func:`pair_keys`)."""
+    s = keys % 3 - 1
+    ij = keys // 3
+    return ij // n, ij % n, s
+
+
 def bond_vectors(x: np.ndarray, period: float, i, j, shift) -> np.ndarray:
     """r = x_J + s L e1 − x_I, shape (b, 2)."""
     r = x[j] - x[i]

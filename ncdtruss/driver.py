@@ -189,7 +189,7 @@ class Run:
 
     def _close(self):
         self.notify("close")
-        self.topology.drop(self.state)
+        self.topology.close(self.state)
 
     def result(self, wall: float = 0.0):
         """The :class:`~ncdtruss.records.Result` of the run so far."""

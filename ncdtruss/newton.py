@@ -299,6 +299,17 @@ class NewtonSolver(KspSetup):
         x, period = self.problem.state_from_needed(self._read(X))
         self.keep_jacobian(x, period, self.sigma)
 
+    def adopt(self, problem):
+        """Go on with ``problem``, a new bond set with the same DOF map whose pattern is
+        this solver's (:meth:`~ncdtruss.problem.TrussProblem.can_share_pattern`): the
+        matrix, SNES, KSP and the symbolic factorization stay; the first solve is plain
+        Newton (it relaxes the events that made the bond set)."""
+        self.problem = problem
+        if not get_petsc().Options(self.prefix).hasName("snes_atol"):
+            self._snes.setTolerances(atol=problem.atol)
+        self.fell_back = False
+        self.solves, self.newton_first, self._factored, self._kept = 0, True, False, None
+
     def _chord_allowed(self) -> bool:
         return self.chord_rate > 0 and (self.solves > 0 or not self.newton_first)
 

@@ -25,6 +25,7 @@ import numpy as np
 
 from ._petsc import event
 from .assembly import Pattern, index_dtype
+from .bonds import decode_keys, pair_keys
 from .dofs import build_dofmap
 from .element import axial_force, element_forces, element_tangents, energy, geometry, stiffness_components
 
@@ -70,11 +71,12 @@ class TrussProblem:
                 problem) when the rows are split over processes; None: serial
     """
 
-    def __init__(self, specimen, bonds, x, period, control="stress", c0=1.0, partition=None):
+    def __init__(self, specimen, bonds, x, period, control="stress", c0=1.0, partition=None, dm=None,
+                 pattern_of=None, pattern_keys=None):
         self.specimen = specimen
         self.control = control
         self.c0 = float(c0)
-        self.dm = dm = build_dofmap(specimen, x, period, bonds, c0=c0, control=control)
+        self.dm = dm = dm if dm is not None else build_dofmap(specimen, x, period, bonds, c0=c0, control=control)
         ab = dm.active_bonds
         self.bi, self.bj = bonds.i[ab], bonds.j[ab]
         self.bs, self.bd0 = bonds.shift[ab], bonds.d0[ab]
@@ -91,48 +93,114 @@ class TrussProblem:
         self.base_x = np.array(x, dtype=float)
         self.base_period = float(period)
         self._tolerances()
-        self.partition = partition(self) if partition is not None else None
-        self._setup_rows()
+        self.keys = pair_keys(self.bi, self.bj, self.bs, specimen.n)
+        if pattern_keys is not None:          # (a restart: the pattern of these pairs)
+            pi, pj, ps = decode_keys(pattern_keys, specimen.n)
+            self._pattern_pairs = (pi, pj, ps, np.asarray(pattern_keys, np.int64))
+        elif pattern_of is not None:
+            self._pattern_pairs = pattern_of._pattern_pairs
+        else:
+            self._pattern_pairs = (self.bi, self.bj, self.bs, self.keys)
+        self.partition = pattern_of.partition if pattern_of is not None else \
+            (partition(self) if partition is not None else None)
+        self._setup_rows(pattern_of)
 
     def _tolerances(self):
         self.atol, self.floor = newton_tolerances(self.base_x, self.bd0, self.ndof, self.c0)
 
-    def _setup_rows(self):
-        """The bonds, CSR pattern and residual scatter map of the rows this process owns."""
+    def _setup_rows(self, pattern_of=None):
+        """The bonds, CSR pattern and residual scatter map of the rows this process owns.
+
+        The pattern is that of ``_pattern_pairs``: this problem's bonds, or (``pattern_of``,
+        a restart's keys) a superset of them from an earlier bond set with the same DOF
+        map, whose PETSc matrix and factorization's symbolic part then go on being used
+        (the bonds that are no longer there add zeros)."""
         dm = self.dm
-        extra = None
-        if len(self.load_rows):
-            extra = np.column_stack([self.load_rows, np.full(len(self.load_rows), dm.ldof)])
         part = self.partition
-        if part is None:
-            self.lo, self.hi = 0, self.ndof
-            self.local = slice(None)
-            self.pattern = Pattern.from_bonds(self.bi, self.bj, self.edof, dm.gdof, dm.ldof, dm.ndof, extra)
-            self.needed = None
-        else:
-            self.lo, self.hi = part.lo, part.hi
-            self.local = part.local_bonds(self.edof, dm.ldof)
-            if extra is not None:
-                extra = extra[(extra[:, 0] >= self.lo) & (extra[:, 0] < self.hi)]
-            full = Pattern.from_bonds(self.bi[self.local], self.bj[self.local], self.edof[self.local], dm.gdof,
-                                      dm.ldof, dm.ndof, extra)
-            self.pattern = full.restrict(self.lo, self.hi)
+        self.lo, self.hi = (0, self.ndof) if part is None else (part.lo, part.hi)
+        self.local = slice(None) if part is None else part.local_bonds(self.edof, dm.ldof)
         lb = self.local
         self.lbi, self.lbj, self.lbs, self.lbd0 = self.bi[lb], self.bj[lb], self.bs[lb], self.bd0[lb]
-        self._take, self._coef = self.pattern.component_map(self.lbs)
+        if pattern_of is not None:
+            self.pattern, self._take, self._coef = pattern_of.pattern, pattern_of._take, pattern_of._coef
+            self._pattern_local_keys, self.needed = pattern_of._pattern_local_keys, pattern_of.needed
+            self._order_cache = getattr(pattern_of, "_order_cache", None)
+        else:
+            self._build_pattern()
+        own = self._pattern_pairs[3] is self.keys
+        # the pattern's rows of this process's bonds (None: the pattern is theirs, in order)
+        self._pattern_rows = None if own else np.searchsorted(self._pattern_local_keys, self.keys[lb],
+                                                                sorter=self._pattern_order)
+        if not own:
+            self._pattern_rows = self._pattern_order[self._pattern_rows]
         flat = self.edof[lb].reshape(-1)
         self._fvalid = np.flatnonzero((flat >= self.lo) & (flat < self.hi)).astype(index_dtype(len(flat)))
         self._fdofs = (flat[self._fvalid] - self.lo).astype(index_dtype(self.hi - self.lo))
         ty = self.load_dofs
         self._lty = ty[(ty >= self.lo) & (ty < self.hi)] - self.lo
-        if part is not None:
+        if part is not None and self.needed is not None:
+            self._need_free = self.needed[self.needed < self.nfree]
+            self._need_flat = dm.free_flat[self._need_free]
+
+    @property
+    def _pattern_order(self):
+        if getattr(self, "_order_cache", None) is None or self._order_cache[0] is not self._pattern_local_keys:
+            self._order_cache = (self._pattern_local_keys, np.argsort(self._pattern_local_keys, kind="stable"))
+        return self._order_cache[1]
+
+    def _build_pattern(self):
+        """The CSR pattern of ``_pattern_pairs`` (this process's rows), its component map
+        and, under MPI, the unknowns this process reads."""
+        dm = self.dm
+        pi, pj, ps, pkeys = self._pattern_pairs
+        g = dm.gdof
+        edof = np.column_stack([g[pi, 0], g[pi, 1], g[pj, 0], g[pj, 1],
+                                np.where(ps != 0, dm.ldof, -1)]).astype(index_dtype(dm.ndof))
+        extra = None
+        if len(self.load_rows):
+            extra = np.column_stack([self.load_rows, np.full(len(self.load_rows), dm.ldof)])
+        part = self.partition
+        if part is None:
+            self.pattern = Pattern.from_bonds(pi, pj, edof, g, dm.ldof, dm.ndof, extra)
+            self._pattern_local_keys = pkeys
+            self.needed = None
+            local_shift = ps
+        else:
+            loc = part.local_bonds(edof, dm.ldof)
+            if extra is not None:
+                extra = extra[(extra[:, 0] >= self.lo) & (extra[:, 0] < self.hi)]
+            full = Pattern.from_bonds(pi[loc], pj[loc], edof[loc], g, dm.ldof, dm.ndof, extra)
+            self.pattern = full.restrict(self.lo, self.hi)
+            self._pattern_local_keys = pkeys[loc]
+            local_shift = ps[loc]
             # the unknowns this process reads: its own, its bonds' ghosts and L
+            flat = edof[loc].reshape(-1)
             need = [np.arange(self.lo, self.hi), flat[flat >= 0]]
             if dm.ldof >= 0:
                 need.append([dm.ldof])
             self.needed = np.unique(np.concatenate(need)).astype(np.int64)
-            self._need_free = self.needed[self.needed < self.nfree]
-            self._need_flat = dm.free_flat[self._need_free]
+        self._take, self._coef = self.pattern.component_map(local_shift)
+
+    @property
+    def pattern_keys(self):
+        """The pair keys (:func:`~ncdtruss.bonds.pair_keys`) the pattern was made of, in
+        its order, when they are not this problem's own bonds (None then)."""
+        keys = self._pattern_pairs[3]
+        return None if keys is self.keys else keys
+
+    def can_share_pattern(self, dm, bonds) -> bool:
+        """Whether a problem of ``bonds`` with DOF map ``dm`` can take this one's pattern
+        (and its PETSc objects): the same DOF map, and its bonds in the solve among the
+        pattern's pairs."""
+        mine = self.dm
+        if not (dm.ndof == mine.ndof and dm.ldof == mine.ldof and np.array_equal(dm.active, mine.active)
+                and np.array_equal(dm.free_flat, mine.free_flat)):
+            return False
+        ab = dm.active_bonds
+        keys = pair_keys(bonds.i[ab], bonds.j[ab], bonds.shift[ab], self.specimen.n)
+        pk = np.sort(self._pattern_pairs[3])
+        at = np.minimum(np.searchsorted(pk, keys), max(len(pk) - 1, 0))
+        return bool(len(pk) and (pk[at] == keys).all()) if len(keys) else True
 
     # -- state <-> unknowns -------------------------------------------------
     @property
@@ -211,6 +279,10 @@ class TrussProblem:
         with event("kernels"):   # each bond's three stiffness components, not its (5, 5) tangent
             d, n, f = self._local_bond_state(x, period)
             k = np.column_stack(stiffness_components(n[:, 0], n[:, 1], d, self.lbd0, f, self.c0))
+            if self._pattern_rows is not None:   # a shared pattern: its pairs that are not bonds add zeros
+                kp = np.zeros((len(self._pattern_local_keys), 3))
+                kp[self._pattern_rows] = k
+                k = kp
         with event("assembly"):
             return self.pattern.assemble_components(k, self._take, self._coef, self._extra(sigma, frozen_load),
                                                     diag_shift)

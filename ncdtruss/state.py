@@ -35,6 +35,8 @@ class RunState:
                        the last recorded state (for observers)
     topology_x, topology_period : where the live topology's DOF map was built (None: no
                        live topology)
+    pattern_keys     : the pairs the live topology's matrix pattern is made of, when it
+                       took over an earlier bond set's (None: its own bonds')
     jacobian_x, jacobian_period, jacobian_sigma : where Newton's kept Jacobian was
                        assembled (positions, L, σ; None: none kept), set between
                        increments, so that a restart factors the same matrix
@@ -70,6 +72,7 @@ class RunState:
     attached_since: List[Bonds] = field(default_factory=list)
     topology_x: Optional[np.ndarray] = None
     topology_period: float = math.nan
+    pattern_keys: Optional[np.ndarray] = None
     jacobian_x: Optional[np.ndarray] = None
     jacobian_period: float = math.nan
     jacobian_sigma: float = math.nan

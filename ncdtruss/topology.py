@@ -9,14 +9,21 @@ from __future__ import annotations
 import math
 
 from ._petsc import event
+from .dofs import build_dofmap
 from .newton import PREFIX, NewtonSolver
 from .problem import TrussProblem
 
 
 def build(specimen, bonds, x, period, control="stress", c0=1.0, prefix=PREFIX, linear="auto",
-          direct_max_dofs=30000, comm=None):
+          direct_max_dofs=30000, comm=None, dm=None, pattern_keys=None, spare=None):
     """(problem, solver) of ``bonds`` at positions ``x`` (n, 2) and period L; the problem's
-    rows are split over ``comm`` when it has several processes."""
+    rows are split over ``comm`` when it has several processes.
+
+    dm           : the DOF map, if already built (at x)
+    pattern_keys : the pairs the matrix pattern is made of, if not ``bonds`` (a restart)
+    spare        : an earlier (problem, solver) whose pattern, PETSc matrix, solver and
+                   symbolic factorization this one takes over (:meth:`TrussProblem.can_share_pattern`)
+    """
     partition = None
     distributed = comm is not None and comm.getSize() > 1
     if distributed:
@@ -24,8 +31,14 @@ def build(specimen, bonds, x, period, control="stress", c0=1.0, prefix=PREFIX, l
 
         partition = Partition.factory(comm)
     with event("topology"):
-        problem = TrussProblem(specimen, bonds, x, period, control, c0, partition)
-        solver = NewtonSolver(problem, prefix, linear, direct_max_dofs, comm if distributed else None)
+        if spare is not None:
+            problem = TrussProblem(specimen, bonds, x, period, control, c0, dm=dm, pattern_of=spare[0])
+            solver = spare[1]
+            solver.adopt(problem)
+        else:
+            problem = TrussProblem(specimen, bonds, x, period, control, c0, partition, dm=dm,
+                                   pattern_keys=pattern_keys)
+            solver = NewtonSolver(problem, prefix, linear, direct_max_dofs, comm if distributed else None)
     if distributed:
         from .distributed import check_replicated
 
@@ -49,25 +62,40 @@ class LiveTopology:
         self.direct_max_dofs = solver_cfg.direct_max_dofs
         self.comm = comm
         self.problem = self.solver = None
+        self._spare = None      # the last (problem, solver), kept for the next bond set to take over
 
     def get(self, st):
-        """(problem, solver) of ``st``'s bond set, built at ``st.x`` if there is none."""
+        """(problem, solver) of ``st``'s bond set, built at ``st.x`` if there is none.
+
+        When the DOF map is the previous bond set's and every bond in the solve is among
+        the pairs of its matrix pattern (detachments, and attachments of pairs that were
+        bonds then), the new problem takes over that pattern with its PETSc matrix,
+        solver and symbolic factorization; else all is built anew."""
         if self.problem is None:
             st.topology_x, st.topology_period = st.x.copy(), st.period
-            self._build(st.bonds, st.x, st.period)
+            spare, self._spare = self._spare, None
+            dm = build_dofmap(self.specimen, st.x, st.period, st.bonds, c0=self.c0, control=self.control)
+            if spare is not None and not (spare[0].ndof > 0 and spare[0].can_share_pattern(dm, st.bonds)):
+                self._destroy(st, spare)
+                spare = None
+            if spare is not None:
+                st.linear_fallbacks += int(spare[1].fell_back)
+            self._build(st.bonds, st.x, st.period, dm=dm, spare=spare)
+            st.pattern_keys = self.problem.pattern_keys
             # the run's first topology starts from the stress-free equilibrium of its bonds
             self.solver.newton_first = st.position != (0, 0) or st.detachments + st.attachments > 0
         return self.problem, self.solver
 
-    def _build(self, bonds, x, period):
+    def _build(self, bonds, x, period, **kw):
         self.problem, self.solver = build(self.specimen, bonds, x, period, self.control, self.c0,
-                                          linear=self.linear, direct_max_dofs=self.direct_max_dofs, comm=self.comm)
+                                          linear=self.linear, direct_max_dofs=self.direct_max_dofs, comm=self.comm,
+                                          **kw)
 
     def restore(self, st, control):
         """Rebuild the topology ``st`` had (at ``st.topology_x``) after a restart."""
         if st.topology_x is None:
             return
-        self._build(st.bonds, st.topology_x, st.topology_period)
+        self._build(st.bonds, st.topology_x, st.topology_period, pattern_keys=st.pattern_keys)
         self.solver.solves = 1       # (a live topology at a checkpoint has been solved on)
         control.sync(st, self.problem)
         if st.jacobian_x is not None and self.problem.ndof > 0:
@@ -79,12 +107,26 @@ class LiveTopology:
         st.jacobian_x, st.jacobian_period, st.jacobian_sigma = kept or (None, math.nan, math.nan)
 
     def drop(self, st):
-        """The bond set changed: destroy the topology (counting a MUMPS fallback)."""
-        if self.solver is not None:
-            st.linear_fallbacks += int(self.solver.fell_back)
-            self.solver.destroy()
+        """The bond set changed: the topology is kept only for the next one to take over
+        (:meth:`get`)."""
+        if self._spare is not None:
+            self._destroy(st, self._spare)
+        self._spare = (self.problem, self.solver) if self.solver is not None else None
         self.problem = self.solver = None
         st.topology_x = None
+        st.pattern_keys = None
+
+    def close(self, st):
+        """The run ends: destroy every PETSc object (counting a MUMPS fallback)."""
+        self.drop(st)
+        if self._spare is not None:
+            self._destroy(st, self._spare)
+            self._spare = None
+
+    @staticmethod
+    def _destroy(st, pair):
+        st.linear_fallbacks += int(pair[1].fell_back)
+        pair[1].destroy()
 
     def fell_back(self) -> int:
         return int(self.solver is not None and self.solver.fell_back)

@@ -57,7 +57,11 @@ def test_two_ranks_give_the_serial_records(tmp_path, case):
     assert len(a["state"]) == len(b["state"]) > 10
     for k in a:
         x, y = np.asarray(a[k]), np.asarray(b[k])
-        if x.dtype.kind == "f":
+        if k == "newton_its":
+            # solver work, not a result: the two LUs (MUMPS on two ranks, PETSc's serially)
+            # round differently, which can move a convergence test by one iteration
+            assert np.abs(x - y).max() <= 1 and abs(int(x.sum()) - int(y.sum())) <= 0.02 * x.sum(), k
+        elif x.dtype.kind == "f":
             scale = np.abs(x).max() or 1.0
             assert np.abs(x - y).max() <= TOLERANCE.get(case, 1e-10) * scale, (k, np.abs(x - y).max() / scale)
         else:

@@ -221,3 +221,54 @@ def test_a_solve_that_fails_on_a_kept_jacobian_is_repeated_as_plain_newton():
         assert ok_ref and np.abs(q - q_ref).max() <= 1e-9 * np.abs(q_ref).max()
     finally:
         solver.destroy()
+
+
+def test_a_bond_set_within_the_last_ones_pattern_takes_over_its_matrix_and_solver():
+    """After detachments (the DOF map unchanged) the new problem keeps the previous
+    pattern, PETSc matrix and solver: its residual and Jacobian are the fresh problem's
+    exactly (the pattern's other pairs add zeros), Newton reaches the same equilibrium,
+    and a restart's pattern (from the keys the state records) is the same pattern."""
+    from types import SimpleNamespace
+
+    from ncdtruss.dofs import build_dofmap
+    from ncdtruss.problem import TrussProblem
+    from ncdtruss.state import RunState
+    from ncdtruss.topology import LiveTopology
+
+    sp = generate(12, 12, 0.5, seed=3)
+    bonds = initial_bonds(sp.positions, sp.period0, interaction_radius(1.1, 1, 1))
+    keep = np.ones(len(bonds), bool)
+    keep[[40, 90, 150]] = False                       # three detachments, away from the rows
+    fewer = Bonds(bonds.i[keep], bonds.j[keep], bonds.shift[keep], bonds.d0[keep])
+    topo = LiveTopology(sp, "stress", 1.0, SimpleNamespace(linear="lu", direct_max_dofs=500000))
+    st = RunState.initial(sp, bonds)
+    st.position = (0, 1)
+    p0, s0 = topo.get(st)
+    q0 = p0.pack(sp.positions, sp.period0)
+    qa, ok, _, _ = s0.solve(q0, -0.01)
+    assert ok
+    topo.drop(st)
+    st.bonds = fewer
+    p1, s1 = topo.get(st)
+    try:
+        assert s1 is s0 and p1.pattern is p0.pattern and st.pattern_keys is not None
+        fresh = TrussProblem(sp, fewer, sp.positions, sp.period0, "stress", 1.0)
+        assert fresh.pattern.nnz < p1.pattern.nnz
+        x, period = p1.unpack(qa)
+        assert np.array_equal(p1.residual_rows(x, period, -0.01), fresh.residual_rows(x, period, -0.01))
+        a = p1.pattern.to_scipy(p1.jacobian_rows(x, period, -0.01)).toarray()
+        b = fresh.pattern.to_scipy(fresh.jacobian_rows(x, period, -0.01)).toarray()
+        assert np.array_equal(a, b)
+        q1, ok, _, _ = s1.solve(qa, -0.01)
+        assert ok
+        pr, sr = build(sp, fewer, sp.positions, sp.period0, "stress", 1.0, linear="lu",
+                       dm=build_dofmap(sp, sp.positions, sp.period0, fewer), pattern_keys=st.pattern_keys)
+        try:
+            assert np.array_equal(pr.pattern.indptr, p1.pattern.indptr)
+            assert np.array_equal(pr.pattern.cols, p1.pattern.cols)
+            q2, ok, _, _ = sr.solve(qa, -0.01)
+            assert ok and np.abs(q2 - q1).max() <= 1e-10 * np.abs(q1).max()
+        finally:
+            sr.destroy()
+    finally:
+        topo.close(st)

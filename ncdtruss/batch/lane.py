@@ -14,17 +14,10 @@ import numpy as np
 
 from .._petsc import get_petsc
 from ..assembly import Pattern
-from ..bonds import Bonds, pair_keys, pairs_within
+from ..bonds import Bonds, decode_keys, pair_keys, pairs_within
 from ..dofs import build_dofmap
 
 SKIN = 0.2          # of R: the Verlet skin of the pair set
-
-
-def decode_keys(keys, n):
-    """(i, j, shift) of int64 pair keys (:func:`ncdtruss.bonds.pair_keys`)."""
-    s = keys % 3 - 1
-    ij = keys // 3
-    return ij // n, ij % n, s
 
 
 def moved_past_skin(moved, period_change, skin):

@@ -77,7 +77,7 @@ def state_from_arrays(z: dict) -> RunState:
             kw[name] = b if name == "bonds" else ([b] if len(b) else [])
         elif name in z:
             a = z[name]
-            kw[name] = a.copy() if a.ndim and name in ("x", "blocked", "topology_x", "jacobian_x") else \
+            kw[name] = a.copy() if a.ndim and name in ("x", "blocked", "topology_x", "jacobian_x", "pattern_keys") else \
                 tuple(a.tolist()) if a.ndim else a.item()
     return RunState(**kw)
 
