@@ -88,7 +88,7 @@ class Run:
         scale = self.vfe if cfg.load.stress_units == "normalized" else 1.0
         self.control = make_control(cfg.load.control, sp, scale, cfg.solver.runaway_strain)
         self.advance, self.relax = SCHEMES[cfg.scheme.name]
-        self.topology = LiveTopology(sp, cfg.load.control, self.c0, cfg.solver, comm)
+        self.topology = LiveTopology(sp, cfg.load.control, self.c0, cfg.solver, comm, radius=self.radius)
         # largest move of one descent step: a small fraction of the smallest rest length
         b = self.initial_bonds
         self.max_move = 0.05 * float(b.d0.min()) if len(b) else 0.05 * min(sp.ax, sp.ay)

@@ -94,9 +94,11 @@ class TrussProblem:
         self.base_period = float(period)
         self._tolerances()
         self.keys = pair_keys(self.bi, self.bj, self.bs, specimen.n)
-        if pattern_keys is not None:          # (a restart: the pattern of these pairs)
+        if pattern_keys is not None:          # the pattern of these pairs (those in the solve)
+            pattern_keys = np.asarray(pattern_keys, np.int64)
             pi, pj, ps = decode_keys(pattern_keys, specimen.n)
-            self._pattern_pairs = (pi, pj, ps, np.asarray(pattern_keys, np.int64))
+            on = dm.active[pi] & dm.active[pj]
+            self._pattern_pairs = (pi[on], pj[on], ps[on], pattern_keys[on])
         elif pattern_of is not None:
             self._pattern_pairs = pattern_of._pattern_pairs
         else:

@@ -8,10 +8,18 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from ._petsc import event
+from .bonds import pair_keys, pairs_within
 from .dofs import build_dofmap
 from .newton import PREFIX, NewtonSolver
 from .problem import TrussProblem
+
+
+# a new pattern also holds the pairs within (1 + PATTERN_MARGIN) R: 1078 more pairs (3 % more
+# matrix entries) at 100 x 100, at no measurable cost in the factorization
+PATTERN_MARGIN = 0.02
 
 
 def build(specimen, bonds, x, period, control="stress", c0=1.0, prefix=PREFIX, linear="auto",
@@ -54,7 +62,7 @@ class LiveTopology:
     comm       : PETSc communicator of a distributed specimen, or None
     """
 
-    def __init__(self, specimen, control, c0, solver_cfg, comm=None):
+    def __init__(self, specimen, control, c0, solver_cfg, comm=None, radius=None):
         self.specimen = specimen
         self.control = control
         self.c0 = c0
@@ -63,6 +71,7 @@ class LiveTopology:
         self.comm = comm
         self.problem = self.solver = None
         self._spare = None      # the last (problem, solver), kept for the next bond set to take over
+        self.radius = radius    # R: the pairs about to come within it join a new pattern
 
     def get(self, st):
         """(problem, solver) of ``st``'s bond set, built at ``st.x`` if there is none.
@@ -80,11 +89,24 @@ class LiveTopology:
                 spare = None
             if spare is not None:
                 st.linear_fallbacks += int(spare[1].fell_back)
-            self._build(st.bonds, st.x, st.period, dm=dm, spare=spare)
+                self._build(st.bonds, st.x, st.period, dm=dm, spare=spare)
+            else:
+                self._build(st.bonds, st.x, st.period, dm=dm, pattern_keys=self._pattern_pairs(st))
             st.pattern_keys = self.problem.pattern_keys
             # the run's first topology starts from the stress-free equilibrium of its bonds
             self.solver.newton_first = st.position != (0, 0) or st.detachments + st.attachments > 0
         return self.problem, self.solver
+
+    def _pattern_pairs(self, st):
+        """The pairs of a new pattern: the bonds and every other pair within
+        (1 + PATTERN_MARGIN) R, so that the next attachments (pairs that come within R)
+        find their entries there; None without R (the bonds alone)."""
+        if self.radius is None:
+            return None
+        vi, vj, vs, _ = pairs_within(st.x, st.period, self.radius * (1.0 + PATTERN_MARGIN))
+        n = self.specimen.n
+        b = st.bonds
+        return np.union1d(pair_keys(b.i, b.j, b.shift, n), pair_keys(vi, vj, vs, n))
 
     def _build(self, bonds, x, period, **kw):
         self.problem, self.solver = build(self.specimen, bonds, x, period, self.control, self.c0,

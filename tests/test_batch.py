@@ -58,7 +58,9 @@ def test_the_batch_engine_gives_the_scalar_paths_answer(kw):
     assert _events(a) == _events(b)
     for key in ("detachments", "attachments", "states", "initial_bonds", "final_bonds"):
         assert a.summary[key] == b.summary[key], key
-    assert b.summary["E22"] == a.summary["E22"]
+    # to rounding: the scalar path's matrix pattern also holds the pairs within 1.02 R, so
+    # its sums run in another order (measured 3e-15 relative)
+    assert b.summary["E22"] == pytest.approx(a.summary["E22"], rel=1e-13)
 
 
 def test_a_batch_gives_each_specimen_what_it_gets_alone():

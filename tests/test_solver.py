@@ -272,3 +272,39 @@ def test_a_bond_set_within_the_last_ones_pattern_takes_over_its_matrix_and_solve
             sr.destroy()
     finally:
         topo.close(st)
+
+
+def test_a_new_pattern_holds_the_pairs_about_to_attach():
+    """With R given, a new pattern also holds the pairs within (1 + PATTERN_MARGIN) R, so
+    that attaching one of them (a pair that came within R) keeps the matrix and solver;
+    a pair beyond the margin needs a new pattern."""
+    from types import SimpleNamespace
+
+    from ncdtruss.bonds import decode_keys, pair_keys
+    from ncdtruss.element import geometry
+    from ncdtruss.state import RunState
+    from ncdtruss.topology import PATTERN_MARGIN, LiveTopology
+
+    sp = generate(12, 12, 0.5, seed=3)
+    R = interaction_radius(1.1, 1, 1)
+    bonds = initial_bonds(sp.positions, sp.period0, R)
+    topo = LiveTopology(sp, "stress", 1.0, SimpleNamespace(linear="lu", direct_max_dofs=500000), radius=R)
+    st = RunState.initial(sp, bonds)
+    st.position = (0, 1)
+    p0, s0 = topo.get(st)
+    try:
+        bkeys = pair_keys(bonds.i, bonds.j, bonds.shift, sp.n)
+        extra = np.setdiff1d(st.pattern_keys, bkeys)
+        assert len(extra) > 0
+        i, j, s = decode_keys(extra, sp.n)
+        _, d, _ = geometry(sp.positions, sp.period0, i, j, s)
+        assert (d > R).all() and (d <= R * (1 + PATTERN_MARGIN)).all()
+        k = int(np.argmin(d))                      # attach the nearest of them
+        grown = Bonds(np.append(bonds.i, i[k]), np.append(bonds.j, j[k]), np.append(bonds.shift, s[k]),
+                      np.append(bonds.d0, d[k]))
+        topo.drop(st)
+        st.bonds = grown
+        p1, s1 = topo.get(st)
+        assert s1 is s0 and p1.pattern is p0.pattern
+    finally:
+        topo.close(st)
