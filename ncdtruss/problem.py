@@ -94,15 +94,18 @@ class TrussProblem:
         self.base_period = float(period)
         self._tolerances()
         self.keys = pair_keys(self.bi, self.bj, self.bs, specimen.n)
-        if pattern_keys is not None:          # the pattern of these pairs (those in the solve)
+        # the pair keys the matrix pattern is made of: this problem's bonds, a superset of
+        # them between particles in the solve, or an earlier problem's
+        if pattern_keys is not None:
             pattern_keys = np.asarray(pattern_keys, np.int64)
-            pi, pj, ps = decode_keys(pattern_keys, specimen.n)
-            on = dm.active[pi] & dm.active[pj]
-            self._pattern_pairs = (pi[on], pj[on], ps[on], pattern_keys[on])
+            if len(pattern_keys) > 1 and not (pattern_keys[1:] > pattern_keys[:-1]).all():
+                raise ValueError("pattern_keys must be sorted and unique")
+            pi, pj, _ = decode_keys(pattern_keys, specimen.n)
+            self._pattern_keys = pattern_keys[dm.active[pi] & dm.active[pj]]
         elif pattern_of is not None:
-            self._pattern_pairs = pattern_of._pattern_pairs
+            self._pattern_keys = pattern_of._pattern_keys
         else:
-            self._pattern_pairs = (self.bi, self.bj, self.bs, self.keys)
+            self._pattern_keys = self.keys
         self.partition = pattern_of.partition if pattern_of is not None else \
             (partition(self) if partition is not None else None)
         self._setup_rows(pattern_of)
@@ -113,7 +116,7 @@ class TrussProblem:
     def _setup_rows(self, pattern_of=None):
         """The bonds, CSR pattern and residual scatter map of the rows this process owns.
 
-        The pattern is that of ``_pattern_pairs``: this problem's bonds, or (``pattern_of``,
+        The pattern is that of ``_pattern_keys``: this problem's bonds, or (``pattern_of``,
         a restart's keys) a superset of them from an earlier bond set with the same DOF
         map, whose PETSc matrix and factorization's symbolic part then go on being used
         (the bonds that are no longer there add zeros)."""
@@ -126,15 +129,14 @@ class TrussProblem:
         if pattern_of is not None:
             self.pattern, self._take, self._coef = pattern_of.pattern, pattern_of._take, pattern_of._coef
             self._pattern_local_keys, self.needed = pattern_of._pattern_local_keys, pattern_of.needed
-            self._order_cache = getattr(pattern_of, "_order_cache", None)
         else:
             self._build_pattern()
-        own = self._pattern_pairs[3] is self.keys
-        # the pattern's rows of this process's bonds (None: the pattern is theirs, in order)
-        self._pattern_rows = None if own else np.searchsorted(self._pattern_local_keys, self.keys[lb],
-                                                                sorter=self._pattern_order)
-        if not own:
-            self._pattern_rows = self._pattern_order[self._pattern_rows]
+        # the pattern's rows of this process's bonds (None: the pattern is theirs, in order);
+        # a pattern of other pairs has them sorted (np.union1d, or a subset of such keys)
+        self._pattern_rows = None
+        if self._pattern_keys is not self.keys:
+            self._pattern_rows = np.searchsorted(self._pattern_local_keys, self.keys[lb]).astype(
+                index_dtype(len(self._pattern_local_keys)))
         flat = self.edof[lb].reshape(-1)
         self._fvalid = np.flatnonzero((flat >= self.lo) & (flat < self.hi)).astype(index_dtype(len(flat)))
         self._fdofs = (flat[self._fvalid] - self.lo).astype(index_dtype(self.hi - self.lo))
@@ -144,20 +146,18 @@ class TrussProblem:
             self._need_free = self.needed[self.needed < self.nfree]
             self._need_flat = dm.free_flat[self._need_free]
 
-    @property
-    def _pattern_order(self):
-        if getattr(self, "_order_cache", None) is None or self._order_cache[0] is not self._pattern_local_keys:
-            self._order_cache = (self._pattern_local_keys, np.argsort(self._pattern_local_keys, kind="stable"))
-        return self._order_cache[1]
-
     def _build_pattern(self):
-        """The CSR pattern of ``_pattern_pairs`` (this process's rows), its component map
+        """The CSR pattern of the pairs ``_pattern_keys`` (this process's rows), its component map
         and, under MPI, the unknowns this process reads."""
         dm = self.dm
-        pi, pj, ps, pkeys = self._pattern_pairs
+        pkeys = self._pattern_keys
         g = dm.gdof
-        edof = np.column_stack([g[pi, 0], g[pi, 1], g[pj, 0], g[pj, 1],
-                                np.where(ps != 0, dm.ldof, -1)]).astype(index_dtype(dm.ndof))
+        if pkeys is self.keys:
+            pi, pj, ps, edof = self.bi, self.bj, self.bs, self.edof
+        else:
+            pi, pj, ps = decode_keys(pkeys, self.specimen.n)
+            edof = np.column_stack([g[pi, 0], g[pi, 1], g[pj, 0], g[pj, 1],
+                                    np.where(ps != 0, dm.ldof, -1)]).astype(index_dtype(dm.ndof))
         extra = None
         if len(self.load_rows):
             extra = np.column_stack([self.load_rows, np.full(len(self.load_rows), dm.ldof)])
@@ -183,12 +183,18 @@ class TrussProblem:
             self.needed = np.unique(np.concatenate(need)).astype(np.int64)
         self._take, self._coef = self.pattern.component_map(local_shift)
 
+    def strip(self):
+        """Free the per-bond arrays of a problem kept only for its pattern (a spare that
+        the next bond set may take over: :meth:`can_share_pattern` and the pattern stay)."""
+        for name in ("bi", "bj", "bs", "bd0", "edof", "lbi", "lbj", "lbs", "lbd0", "_fvalid", "_fdofs",
+                     "_pattern_rows", "base_x"):
+            setattr(self, name, None)
+
     @property
     def pattern_keys(self):
         """The pair keys (:func:`~ncdtruss.bonds.pair_keys`) the pattern was made of, in
         its order, when they are not this problem's own bonds (None then)."""
-        keys = self._pattern_pairs[3]
-        return None if keys is self.keys else keys
+        return None if self._pattern_keys is self.keys else self._pattern_keys
 
     def can_share_pattern(self, dm, bonds) -> bool:
         """Whether a problem of ``bonds`` with DOF map ``dm`` can take this one's pattern
@@ -200,7 +206,7 @@ class TrussProblem:
             return False
         ab = dm.active_bonds
         keys = pair_keys(bonds.i[ab], bonds.j[ab], bonds.shift[ab], self.specimen.n)
-        pk = np.sort(self._pattern_pairs[3])
+        pk = self._pattern_keys if self._pattern_keys is not self.keys else np.sort(self.keys)
         at = np.minimum(np.searchsorted(pk, keys), max(len(pk) - 1, 0))
         return bool(len(pk) and (pk[at] == keys).all()) if len(keys) else True
 

@@ -100,7 +100,9 @@ class LiveTopology:
     def _pattern_pairs(self, st):
         """The pairs of a new pattern: the bonds and every other pair within
         (1 + PATTERN_MARGIN) R, so that the next attachments (pairs that come within R)
-        find their entries there; None without R (the bonds alone)."""
+        find their entries there; None without R (the bonds alone). (Taking them from the
+        run's Verlet list instead, built here then, raised the peak memory at 10^5
+        particles by 120 B per particle more than this search.)"""
         if self.radius is None:
             return None
         vi, vj, vs, _ = pairs_within(st.x, st.period, self.radius * (1.0 + PATTERN_MARGIN))
@@ -134,6 +136,8 @@ class LiveTopology:
         if self._spare is not None:
             self._destroy(st, self._spare)
         self._spare = (self.problem, self.solver) if self.solver is not None else None
+        if self._spare is not None:
+            self.problem.strip()      # (only its pattern and DOF map are read again)
         self.problem = self.solver = None
         st.topology_x = None
         st.pattern_keys = None
