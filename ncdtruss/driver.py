@@ -19,7 +19,7 @@ import numpy as np
 
 from ._petsc import event
 from .budget import Budget
-from .bonds import VerletList, check_radius, initial_bonds, interaction_radius
+from .bonds import VerletList, check_radius, initial_bonds_and_near, interaction_radius
 from .config import Config
 from .control import make_control
 from .moduli import initial_moduli, normalization
@@ -29,7 +29,7 @@ from .schemes import SCHEMES
 from .specimen import Specimen, from_network, generate, read_positions
 from .stages import solve_at
 from .state import RunEnded, RunState
-from .topology import LiveTopology
+from .topology import PATTERN_MARGIN, LiveTopology
 
 
 def specimen_seed(seed: int, index: int = -1):
@@ -80,7 +80,8 @@ class Run:
             check_radius(self.radius, sp.period0)
             self.initial_bonds = sp.bonds
         else:
-            self.initial_bonds = initial_bonds(sp.positions, sp.period0, self.radius)
+            self.initial_bonds, near = initial_bonds_and_near(sp.positions, sp.period0, self.radius,
+                                                              1.0 + PATTERN_MARGIN)
         self.verlet = VerletList(self.radius)   # the attach test's candidate pairs
         self._rows_y = (2 * np.asarray(sp.top) + 1, 2 * np.asarray(sp.bottom) + 1)  # flat indices of their y
         self.h0 = self.height(sp.positions)
@@ -89,6 +90,8 @@ class Run:
         self.control = make_control(cfg.load.control, sp, scale, cfg.solver.runaway_strain)
         self.advance, self.relax = SCHEMES[cfg.scheme.name]
         self.topology = LiveTopology(sp, cfg.load.control, self.c0, cfg.solver, comm, radius=self.radius)
+        if sp.bonds is None:     # the first pattern's pairs come from the same search as the bonds
+            self.topology.first_pattern = (self.initial_bonds, near)
         # largest move of one descent step: a small fraction of the smallest rest length
         b = self.initial_bonds
         self.max_move = 0.05 * float(b.d0.min()) if len(b) else 0.05 * min(sp.ax, sp.ay)

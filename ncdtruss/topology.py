@@ -72,6 +72,7 @@ class LiveTopology:
         self.problem = self.solver = None
         self._spare = None      # the last (problem, solver), kept for the next bond set to take over
         self.radius = radius    # R: the pairs about to come within it join a new pattern
+        self.first_pattern = None   # (the initial bonds, the keys of the pairs within the margin)
 
     def get(self, st):
         """(problem, solver) of ``st``'s bond set, built at ``st.x`` if there is none.
@@ -105,6 +106,9 @@ class LiveTopology:
         particles by 120 B per particle more than this search.)"""
         if self.radius is None:
             return None
+        first, self.first_pattern = self.first_pattern, None
+        if first is not None and st.bonds is first[0] and np.array_equal(st.x, self.specimen.positions):
+            return first[1]         # (the run's first topology: the search that made the bonds)
         vi, vj, vs, _ = pairs_within(st.x, st.period, self.radius * (1.0 + PATTERN_MARGIN))
         n = self.specimen.n
         b = st.bonds
