@@ -52,3 +52,22 @@ def test_radius_must_be_below_half_period():
     sp = generate(3, 4, 0.0, seed=0)
     with pytest.raises(InputError, match="L/2"):
         initial_bonds(sp.positions, sp.period0, interaction_radius(1.1, 1, 1))
+
+
+@pytest.mark.parametrize("seed,lam", [(0, 0.5), (3, 0.9), (5, 0.0)])
+def test_initial_bonds_and_near_pairs_come_from_one_search(seed, lam):
+    """The bonds are initial_bonds' exactly (same pairs, order and rest lengths); the
+    near keys are sorted, hold every bond and only pairs within factor R."""
+    from ncdtruss.bonds import initial_bonds_and_near, pair_keys, decode_keys, bond_vectors
+
+    sp = generate(9, 11, lam, seed)
+    R = interaction_radius(1.1, 1, 1)
+    ref = initial_bonds(sp.positions, sp.period0, R)
+    b, near = initial_bonds_and_near(sp.positions, sp.period0, R, 1.02)
+    for f in ("i", "j", "shift", "d0"):
+        assert np.array_equal(getattr(b, f), getattr(ref, f)), f
+    assert (np.diff(near) > 0).all()
+    assert np.isin(pair_keys(b.i, b.j, b.shift, sp.n), near).all()
+    i, j, s = decode_keys(near, sp.n)
+    d = np.hypot(*bond_vectors(sp.positions, sp.period0, i, j, s).T)
+    assert (d <= 1.02 * R).all() and len(near) >= len(b)
