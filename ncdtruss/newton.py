@@ -188,7 +188,8 @@ class KspSetup:
 
 
 class NewtonSolver(KspSetup):
-    """SNES + KSP of one topology.
+    """SNES + KSP of one matrix pattern: of one bond set, and of the next ones that take it
+    over (:meth:`adopt`).
 
     problem : the :class:`~ncdtruss.problem.TrussProblem`
     prefix  : PETSc options prefix (``ncd_``; the t = 0 moduli use ``ncd_moduli_``)
@@ -320,7 +321,9 @@ class NewtonSolver(KspSetup):
         """Assemble the Jacobian at positions x, period and load σ as the one Newton keeps."""
         self.A.set_values(self.problem.jacobian_rows(x, period, sigma))
         self._factored = True
-        self._kept = (np.array(x, float), float(period), float(sigma))
+        # (x is the callers' own array: the problem makes a new one per call, a restart
+        # passes the checkpoint's; not copied, 16 MB at 10^6 particles)
+        self._kept = (x, float(period), float(sigma))
 
     def checkpoint_jacobian(self):
         """(x, period, σ) where the Jacobian Newton keeps into the next increment was

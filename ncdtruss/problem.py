@@ -206,9 +206,7 @@ class TrussProblem:
             return False
         ab = dm.active_bonds
         keys = pair_keys(bonds.i[ab], bonds.j[ab], bonds.shift[ab], self.specimen.n)
-        pk = self._pattern_keys if self._pattern_keys is not self.keys else np.sort(self.keys)
-        at = np.minimum(np.searchsorted(pk, keys), max(len(pk) - 1, 0))
-        return bool(len(pk) and (pk[at] == keys).all()) if len(keys) else True
+        return bool(np.isin(keys, self._pattern_keys).all())
 
     # -- state <-> unknowns -------------------------------------------------
     @property

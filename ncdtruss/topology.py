@@ -2,7 +2,10 @@
 
 Built on first use after the bond set changed, at the positions of that moment (the DOF
 map's rigidity test depends on them; the state records where, so that a restarted run
-rebuilds the same map), and destroyed when the next update changes the bond set.
+rebuilds the same map). When the next update changes the bond set it is kept as a spare:
+a bond set with the same DOF map whose bonds are among the pairs of its matrix pattern
+(the bonds, and the pairs within 1.02 R when it was made) takes over the pattern, the
+PETSc matrix, the solver and the symbolic factorization; otherwise it is destroyed.
 """
 from __future__ import annotations
 
