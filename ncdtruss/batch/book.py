@@ -88,31 +88,19 @@ class LaneBook:
         if not len(det):
             return False
         solve = self.solve_after_update()
-        i, j = p.i[solve], p.j[solve]
         ends = np.unique(np.concatenate([p.i[det], p.j[det]]))
         at_end = np.zeros(self.specimen.n, bool)
         at_end[ends] = True
-        near = np.flatnonzero(solve)[at_end[i] | at_end[j]]      # the bonds that hold the ends
+        near = np.flatnonzero(solve & (at_end[p.i] | at_end[p.j]))     # the bonds that hold the ends
+        ni, nj = p.i[near], p.j[near]
         w = self.c0 / p.d0[near]
         nx, ny = self.nx[near], self.ny[near]
-        ok, _ = rigid(self.specimen.n, p.i[near], p.j[near], w * nx * nx, w * nx * ny, w * ny * ny, self.fix_y)
-        if ok[ends].all() and (self._still_joined(p.i[det], p.j[det], i, j) or self._grounded(i, j, act)):
+        ok, _ = rigid(self.specimen.n, ni, nj, w * nx * nx, w * nx * ny, w * ny * ny, self.fix_y)
+        if ok[ends].all() and (_still_joined(p.i[det], p.j[det], ni, nj) or
+                               self._grounded(p.i[solve], p.j[solve], act)):
             return False
         dm = build_dofmap(self.specimen, self.st.x, self.st.period, p.bonds(), c0=self.c0, control=self.control.name)
         return not (np.array_equal(dm.active, act) and np.array_equal(dm.free_flat, self.solver.dm.free_flat))
-
-    def _still_joined(self, a, b, i, j) -> bool:
-        """Each detached pair (a, b) still has a common neighbour over the bonds (i, j): the
-        graph stays connected (a cheap test that holds in a dense network)."""
-        n = self.specimen.n
-        for p, q in zip(a, b):
-            seen = np.zeros(n, np.int8)              # 1: a neighbour of p, 2: of q, 3: of both
-            for end, bit in ((p, 1), (q, 2)):
-                seen[j[i == end]] |= bit
-                seen[i[j == end]] |= bit
-            if not (seen == 3).any():
-                return False
-        return True
 
     def _grounded(self, i, j, active) -> bool:
         """Every particle in the solve still has a bond path (bonds i, j) to the bottom row."""
@@ -142,3 +130,15 @@ class LaneBook:
 
     def fail(self, error: RunEnded):
         self.finish(error.outcome, error.reason)
+
+
+def _still_joined(a, b, i, j) -> bool:
+    """Each detached pair (a, b) still has a common neighbour over the bonds (i, j) (the
+    bonds at the pairs' ends are enough): the graph stays connected (a cheap test that
+    holds in a dense network)."""
+    for p, q in zip(a.tolist(), b.tolist()):
+        of_p = np.concatenate((j[i == p], i[j == p]))
+        of_q = np.concatenate((j[i == q], i[j == q]))
+        if not np.isin(of_p, of_q).any():
+            return False
+    return True

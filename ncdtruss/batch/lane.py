@@ -54,6 +54,7 @@ class PairSet:
         self.born[at] = bonds.born
         self.x_ref = np.array(x, float)
         self.period_ref = float(period)
+        self.near_top = None     # (rules.top_reaction: the pairs with an end on the top row)
 
     def __len__(self):
         return len(self.key)

@@ -45,9 +45,16 @@ def lane_energy(d, d0, solve_idx, c0) -> float:
 
 def top_reaction(pairs, solve, d, nx, ny, c0, top) -> float:
     """Σ over the top row of the y internal force (c0): the reaction under strain control
-    (the force of a bond in tension pulls I towards J: −f n_y on I, +f n_y on J)."""
-    i, j = pairs.i[solve], pairs.j[solve]
-    fy = c0 * (d[solve] - pairs.d0[solve]) / pairs.d0[solve] * ny[solve]
+    (the force of a bond in tension pulls I towards J: −f n_y on I, +f n_y on J). Only
+    the pairs with an end on the top row are summed (``pairs.near_top``, kept with the
+    pair set), in the order of all pairs, so each particle's sum is the same."""
+    if pairs.near_top is None:
+        on_top = np.zeros(len(pairs.x_ref), bool)
+        on_top[top] = True
+        pairs.near_top = np.flatnonzero(on_top[pairs.i] | on_top[pairs.j])
+    b = pairs.near_top[solve[pairs.near_top]]
+    i, j, d0 = pairs.i[b], pairs.j[b], pairs.d0[b]
+    fy = c0 * (d[b] - d0) / d0 * ny[b]
     on = np.bincount(np.concatenate([i, j]), weights=np.concatenate([-fy, fy]), minlength=len(pairs.x_ref))
     return float(on[top].sum())
 
