@@ -12,7 +12,7 @@ import numpy as np
 
 from .._petsc import event
 from .lane import moved_past_skin
-from ..element import axial_force, geometry_gathered, stiffness_components
+from ..element import axial_force, stiffness_components
 
 
 def _offsets(sizes):
@@ -39,8 +39,15 @@ class BatchArrays:
         edof = [ln.solver.edof + np.where(ln.solver.edof >= 0, self.do[k], 0) for k, ln in enumerate(lanes)]
         e = cat(edof) if edof else np.zeros((0, 5), np.int64)
         self.nq = int(self.do[-1])
-        # the unknown of each element entry, column by column, fixed ones to a spare bin nq
-        self.dofs5 = np.where(e >= 0, e, self.nq).T.reshape(-1)
+        # the unknown of each element entry, column by column, fixed ones to a spare bin nq; of
+        # the period's column only the seam pairs' entries (the others carry s fx = 0)
+        P = len(self.pi)
+        self.seam = np.flatnonzero(self.ps != 0)
+        self.seam_s = self.ps[self.seam]
+        self.seam_lane = lane_of[self.seam]
+        dofs = np.where(e >= 0, e, self.nq).T
+        self.res_dofs = np.concatenate([dofs[:4].reshape(-1), dofs[4, self.seam]])
+        self.res_w = np.empty(4 * P + len(self.seam))
         # unknowns -> positions: particle unknowns and the period
         self.fx_dof = cat([self.do[k] + np.arange(len(ln.solver.dm.free_flat)) for k, ln in enumerate(lanes)])
         self.fx_flat = cat([ln.solver.dm.free_flat + 2 * self.po[k] for k, ln in enumerate(lanes)])
@@ -124,9 +131,19 @@ class BatchArrays:
         return x, period
 
     def geometry(self, x, period):
-        """Lengths d (P,) and unit vector components nx, ny (P,) of every pair."""
-        per_pair = period[0] if len(self.lanes) == 1 else period.take(self.pair_lane)
-        return geometry_gathered(x.reshape(-1), per_pair, self.flat, self.ps)
+        """Lengths d (P,) and unit vector components nx, ny (P,) of every pair (the
+        numbers of :func:`~ncdtruss.element.geometry_gathered`; the period term is
+        added to the seam pairs only, the others' is 0)."""
+        xf = x.reshape(-1)
+        xi, yi, xj, yj = self.flat
+        rx = xf.take(xj)
+        rx -= xf.take(xi)
+        rx[self.seam] += self.seam_s * (period[0] if len(self.lanes) == 1 else period.take(self.seam_lane))
+        ry = xf.take(yj)
+        ry -= xf.take(yi)
+        d = np.sqrt(rx * rx + ry * ry)
+        inv = 1.0 / d
+        return d, rx * inv, ry * inv
 
     def lane_max(self, values):
         """The largest of ``values`` (P,) over each lane's pairs (−inf for a lane without)."""
@@ -167,9 +184,12 @@ class BatchArrays:
         mask over pairs) minus the dead load σ L / n_top on the top rows (stress lanes)."""
         with event("kernels"):
             f = np.where(solve, axial_force(d, d0, self.pair_c0), 0.0)
-            fx, fy = f * nx, f * ny
-            w = np.concatenate([-fx, -fy, fx, fy, self.ps * fx])
-            R = np.bincount(self.dofs5, weights=w, minlength=self.nq + 1)[: self.nq]
+            P, w = len(f), self.res_w                # w = (-fx, -fy, fx, fy, s fx of the seam pairs)
+            fx = np.multiply(f, nx, out=w[2 * P:3 * P])
+            np.multiply(f, ny, out=w[3 * P:4 * P])
+            np.negative(w[2 * P:4 * P], out=w[:2 * P])
+            np.multiply(self.seam_s, fx.take(self.seam), out=w[4 * P:])
+            R = np.bincount(self.res_dofs, weights=w, minlength=self.nq + 1)[: self.nq]
             if len(self.load_dof):
                 k = self.load_lane
                 R[self.load_dof] -= sigma[k] * period[k] / self.ntop[k]
@@ -187,10 +207,11 @@ class BatchArrays:
             b = pp[on]                     # the bonds in the solve: the others add zeros
             dd, dd0 = d[b], d0[b]
             c0 = self.c0[lane]
-            k = np.zeros((len(pp), 3))
-            k[on] = np.column_stack(stiffness_components(nx[b], ny[b], dd, dd0, axial_force(dd, dd0, c0), c0))
+            k = np.zeros((len(pp), 7))             # (k, -k, 0): solver.take7 picks each entry's value
+            k[on, :3] = np.column_stack(stiffness_components(nx[b], ny[b], dd, dd0, axial_force(dd, dd0, c0), c0))
+            np.negative(k[:, :3], out=k[:, 3:6])
         with event("assembly"):
             extra = None
             if len(solver.pattern.extra_slot):
                 extra = np.full(len(solver.pattern.extra_slot), -sigma / solver.ntop)
-            return solver.pattern.assemble_components(k, solver.take, solver.coef, extra)
+            return solver.pattern.assemble(k.reshape(-1).take(solver.take7), extra)

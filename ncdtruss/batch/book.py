@@ -136,9 +136,11 @@ def _still_joined(a, b, i, j) -> bool:
     """Each detached pair (a, b) still has a common neighbour over the bonds (i, j) (the
     bonds at the pairs' ends are enough): the graph stays connected (a cheap test that
     holds in a dense network)."""
+    seen = np.zeros(max(int(i.max(initial=-1)), int(j.max(initial=-1)), int(a.max()), int(b.max())) + 1, bool)
     for p, q in zip(a.tolist(), b.tolist()):
-        of_p = np.concatenate((j[i == p], i[j == p]))
-        of_q = np.concatenate((j[i == q], i[j == q]))
-        if not np.isin(of_p, of_q).any():
+        seen[:] = False                      # the neighbours of p (a mask: np.isin costs more here)
+        seen[j[i == p]] = True
+        seen[i[j == p]] = True
+        if not (seen[j[i == q]].any() or seen[i[j == q]].any()):
             return False
     return True

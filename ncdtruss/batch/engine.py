@@ -164,8 +164,11 @@ class Engine:
                 ok[k] = True
             else:
                 self._guard(lane, lambda: self.handover(lane))
-        on = ok[A.dof_lane]
-        A.q[on] -= A.sol[on]
+        if len(stepping) == len(live) and ok.all():
+            A.q -= A.sol
+        else:
+            on = ok[A.dof_lane]
+            A.q[on] -= A.sol[on]
         dq2 = A.dof_sum(A.sol * A.sol)
         q2 = A.dof_sum(A.q * A.q)
         A.small[ok] = (dq2 <= SNES_STOL ** 2 * q2)[ok]

@@ -98,7 +98,11 @@ class LaneSolver:
         self.pattern = Pattern.from_bonds(pairs.i[pp], pairs.j[pp], self.edof[pp], g, dm.ldof, dm.ndof, extra)
         self.ndof = dm.ndof
         self.ntop = len(top)
-        self.take, self.coef = self.pattern.component_map(pairs.s[pp])
+        # each matrix entry from its pair's (kxx, kxy, kyy, -kxx, -kxy, -kyy, 0): the numbers of
+        # Pattern.assemble_components (component * sign * shift^power) without the product
+        take, coef = self.pattern.component_map(pairs.s[pp])
+        row, comp = np.divmod(take.astype(np.int64), 3)
+        self.take7 = np.where(coef == 0, 6, comp + 3 * (coef < 0)) + 7 * row
         self._petsc()
 
     def _petsc(self):
