@@ -177,3 +177,78 @@ def test_a_lane_solver_gives_its_petsc_objects_back(monkeypatch):
     gc.collect()
     assert len(left) >= 2 and set(left) == {1}, left
     assert arrays and all(a() is None for a in arrays)
+
+
+def _pair_set(seed=0):
+    from ncdtruss.batch.lane import PairSet
+    from ncdtruss.bonds import initial_bonds
+    from ncdtruss.specimen import generate
+
+    sp = generate(10, 12, 0.5, seed=seed)
+    radius = 1.1 * np.sqrt(2.0)
+    x = sp.positions
+    return sp, PairSet(x, sp.period0, initial_bonds(x, sp.period0, radius), radius, sp.n, (sp.top, sp.bottom))
+
+
+def _affine(sp, x, exx, eyy):
+    yb = x[sp.bottom[0], 1]
+    out = x.copy()
+    out[:, 0] *= np.exp(exx)
+    out[:, 1] = yb + (x[:, 1] - yb) * np.exp(eyy)
+    return out, sp.period0 * np.exp(exx)
+
+
+def test_the_pair_set_is_not_stale_under_the_macroscopic_strain_alone():
+    """The affine part of the motion costs (R + skin) ε of the skin, not 2 ε H: a 3 %
+    compression of a 12-row specimen (the top row moves 0.36 ay, more than the skin of
+    0.2 R = 0.31) keeps the set; 20 % does not."""
+    sp, ps = _pair_set()
+    x, period = _affine(sp, sp.positions, 0.01, -0.03)
+    assert 2 * np.abs(x - sp.positions).max() > ps.skin       # the old test (2 max|u| >= skin) rebuilt here
+    assert not ps.stale(x, period)
+    assert ps.stale(*_affine(sp, sp.positions, 0.0, -0.2))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_pair_set_that_is_not_stale_holds_every_pair_within_r(seed):
+    """Strain the specimen affinely and shake it (up to the skin in all): whenever the set
+    says it is not stale, every pair within R at the new positions is in it; and the test
+    says stale for some of these motions (it is not vacuous)."""
+    from ncdtruss.bonds import pair_keys, pairs_within
+
+    sp, ps = _pair_set(seed)
+    rng = np.random.default_rng(seed)
+    stale = 0
+    for _ in range(40):
+        e = rng.uniform(-0.15, 0.15, 2)
+        x, period = _affine(sp, sp.positions, *e)
+        x = x + rng.uniform(-1, 1, x.shape) * rng.uniform(0, 0.6) * ps.skin
+        if ps.stale(x, period):
+            stale += 1
+            continue
+        i, j, s, _ = pairs_within(x, period, ps.radius)
+        assert np.isin(pair_keys(i, j, s, sp.n), ps.key).all()
+    assert 0 < stale < 40
+
+
+def test_the_batch_and_a_lane_agree_on_a_stale_pair_set(monkeypatch):
+    """BatchArrays.stale (all lanes at once) says what each lane's PairSet.stale says, at
+    every iteration of a strain-controlled batch that rebuilds its pair sets."""
+    from ncdtruss.batch import engine as E
+
+    seen = {"checks": 0, "stale": 0}
+    orig = E.Engine._iterate
+
+    def checked(self, live):
+        A = self.arrays
+        x, period = A.positions(A.q, A.base_x, A.base_period)
+        got = A.stale(x, period)
+        for k, ln in enumerate(live):
+            assert got[k] == ln.pairs.stale(x[A.po[k]:A.po[k + 1]], float(period[k]))
+        seen["checks"] += 1
+        seen["stale"] += int(got.sum())
+        return orig(self, live)
+
+    monkeypatch.setattr(E.Engine, "_iterate", checked)
+    run_batch([_cfg(k, load__control="strain", load__increments=20, load__targets=[0.0, -0.2]) for k in range(2)])
+    assert seen["checks"] > 100 and seen["stale"] > 0

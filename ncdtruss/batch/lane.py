@@ -20,11 +20,31 @@ from ..dofs import build_dofmap
 SKIN = 0.2          # of R: the Verlet skin of the pair set
 
 
-def moved_past_skin(moved, period_change, skin):
-    """Whether a pair outside a Verlet set (built with ``skin``) may have come within R,
-    after the particles moved at most ``moved`` and the period by ``period_change``
-    (scalars or arrays of one value per lane)."""
-    return 2.0 * moved + period_change >= skin
+def moved_past_skin(moved, shrink, outer, skin):
+    """Whether a pair outside a Verlet set (the pairs within ``outer`` = R + ``skin`` of
+    the reference positions) may have come within R (scalars, or arrays of one value per
+    lane). The particles' motion since the reference is split into an affine part A
+    (diag(L/L_ref, H/H_ref) about the bottom row: the macroscopic strain) and the rest w,
+    of largest size ``moved``; a pair's vector is then r = A r_ref + w_j − w_i, so with
+    σ = min(L/L_ref, H/H_ref) its length is at least σ |r_ref| − 2 max|w| > σ outer −
+    2 moved. The set is stale when that bound reaches R: 2 moved + (1 − σ) outer ≥ skin
+    (``shrink`` = 1 − σ). The macroscopic strain alone (which moves the top row by
+    ε H) then costs (R + skin) ε of the skin instead of 2 ε H."""
+    return 2.0 * moved + shrink * outer >= skin
+
+
+def affine_split(x, x_ref, period, period_ref, rows):
+    """(largest non-affine displacement, 1 − σ) of one lane (:func:`moved_past_skin`);
+    ``rows`` = (top, bottom) particle indices: H is the top row's mean y above the first
+    bottom particle's (whose y is fixed)."""
+    top, bottom = rows
+    yb = x_ref[bottom[0], 1]
+    axx = period / period_ref
+    ayy = (x[top, 1].mean() - yb) / (x_ref[top, 1].mean() - yb)
+    wx = x[:, 0] - axx * x_ref[:, 0]
+    wy = (x[:, 1] - yb) - ayy * (x_ref[:, 1] - yb)
+    moved = float(np.sqrt(np.max(wx * wx + wy * wy))) if len(wx) else 0.0
+    return moved, 1.0 - min(axx, ayy)
 
 
 class PairSet:
@@ -36,8 +56,9 @@ class PairSet:
     born    : (p,) int64, the state after which the bond was made
     """
 
-    def __init__(self, x, period, bonds: Bonds, radius, n):
+    def __init__(self, x, period, bonds: Bonds, radius, n, rows):
         self.n = n
+        self.rows = rows         # (top, bottom) particle indices (the affine part of the motion)
         self.radius = radius
         self.skin = min(SKIN * radius, 0.5 * (period / 2 - radius))
         vi, vj, vs, _ = pairs_within(x, period, radius + self.skin)
@@ -66,9 +87,8 @@ class PairSet:
 
     def stale(self, x, period) -> bool:
         """The particles moved so far that a pair outside the set could have come within R."""
-        dx = (x - self.x_ref).reshape(-1)
-        moved = np.sqrt(np.max(dx[0::2] * dx[0::2] + dx[1::2] * dx[1::2])) if len(dx) else 0.0
-        return bool(moved_past_skin(moved, abs(period - self.period_ref), self.skin))
+        moved, shrink = affine_split(x, self.x_ref, period, self.period_ref, self.rows)
+        return bool(moved_past_skin(moved, shrink, self.radius + self.skin, self.skin))
 
 
 class LaneSolver:

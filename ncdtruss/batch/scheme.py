@@ -35,11 +35,12 @@ class Lane(LaneBook):
         self.engine, self.run, self.st = engine, run, run.state
         self.specimen, self.control, self.c0 = run.specimen, run.control, run.c0
         self.radius = run.radius
+        self.rows = (self.specimen.top, self.specimen.bottom)
         self.fix_y = np.zeros(self.specimen.n, bool)
         self.fix_y[self.specimen.bottom] = True
         if self.control.name == "strain":
             self.fix_y[self.specimen.top] = True
-        self.pairs = PairSet(self.st.x, self.st.period, self.st.bonds, self.radius, self.specimen.n)
+        self.pairs = PairSet(self.st.x, self.st.period, self.st.bonds, self.radius, self.specimen.n, self.rows)
         self.build()
         self.increments = run.increments()
         self.mode = INIT
@@ -121,7 +122,7 @@ class Lane(LaneBook):
             x, st.period, self.d, self.nx, self.ny, self.g, stale = geo
             st.x = x.copy()
         if stale:        # a pair outside the set may come within R
-            self.pairs = PairSet(st.x, st.period, self.pairs.bonds(), self.radius, self.specimen.n)
+            self.pairs = PairSet(st.x, st.period, self.pairs.bonds(), self.radius, self.specimen.n, self.rows)
             self.build()
             self.q = self.unknowns()
             _, _, self.d, self.nx, self.ny = self.evaluate(self.q)
