@@ -115,12 +115,14 @@ class BatchArrays:
         self.outer = np.array([ln.pairs.radius + ln.pairs.skin for ln in lanes])
         # (the affine part of the motion since the pair set: lane.affine_split's terms for all lanes)
         self.particle_lane = np.repeat(np.arange(len(lanes)), np.diff(self.po))
-        self.top_at = np.concatenate([ln.specimen.top + self.po[k] for k, ln in enumerate(lanes)]).astype(np.int64)
+        top_at = np.concatenate([ln.specimen.top + self.po[k] for k, ln in enumerate(lanes)]).astype(np.int64)
+        self.top_y = 2 * top_at + 1
         self.to = _offsets([len(ln.specimen.top) for ln in lanes])
         self.y_base = np.array([ln.pairs.x_ref[ln.specimen.bottom[0], 1] for ln in lanes])
-        self.y_base_p = self.y_base.take(self.particle_lane)
-        self.h_ref = self.lane_mean(self.x_ref[:, 1].take(self.top_at)) - self.y_base
-        self.y_ref_p = self.x_ref[:, 1] - self.y_base_p
+        self.origin = np.zeros_like(self.x_ref)     # (0, y of the lane's first bottom particle)
+        self.origin[:, 1] = self.y_base.take(self.particle_lane)
+        self.x_ref_o = self.x_ref - self.origin
+        self.h_ref = self.lane_mean(self.x_ref[:, 1].take(top_at)) - self.y_base
         self.particle_nonempty = np.flatnonzero(np.diff(self.po) > 0)
 
     def save_lanes(self):
@@ -164,20 +166,21 @@ class BatchArrays:
     def stale(self, x, period):
         """(B,) bool: the lane's particles moved so far from where its pair set was made
         that a pair outside the set could have come within R (PairSet.stale, for all)."""
-        y = x[:, 1]
-        axx = period / self.period_ref
-        ayy = (self.lane_mean(y.take(self.top_at)) - self.y_base) / self.h_ref
-        wx = x[:, 0] - axx.take(self.particle_lane) * self.x_ref[:, 0]
-        wy = y - self.y_base_p
-        wy -= ayy.take(self.particle_lane) * self.y_ref_p
+        a = np.empty((len(self.lanes), 2))          # each lane's affine stretch (L/L_ref, H/H_ref)
+        np.divide(period, self.period_ref, out=a[:, 0])
+        a[:, 1] = (self.lane_mean(x.reshape(-1).take(self.top_y)) - self.y_base) / self.h_ref
+        w = x - self.origin                         # the non-affine displacement
+        w -= a.take(self.particle_lane, axis=0) * self.x_ref_o
+        w *= w
+        m2 = w[:, 0] + w[:, 1]
         moved = np.zeros(len(self.lanes))
         ne = self.particle_nonempty
         if len(ne):
-            moved[ne] = np.sqrt(np.maximum.reduceat(wx * wx + wy * wy, self.po[ne]))
-        return moved_past_skin(moved, 1.0 - np.minimum(axx, ayy), self.outer, self.skin)
+            moved[ne] = np.sqrt(np.maximum.reduceat(m2, self.po[ne]))
+        return moved_past_skin(moved, 1.0 - a.min(axis=1), self.outer, self.skin)
 
     def lane_mean(self, values):
-        """The mean of ``values`` over each lane's top row (``top_at``)."""
+        """The mean of ``values`` over each lane's top row (``values`` in the order of ``top_y``)."""
         return np.add.reduceat(values, self.to[:-1]) / np.diff(self.to)
 
     def dof_sum(self, values):

@@ -40,7 +40,8 @@ def affine_split(x, x_ref, period, period_ref, rows):
     top, bottom = rows
     yb = x_ref[bottom[0], 1]
     axx = period / period_ref
-    ayy = (x[top, 1].mean() - yb) / (x_ref[top, 1].mean() - yb)
+    # (the means as sums in order, as BatchArrays.stale makes them for all lanes)
+    ayy = (np.add.reduceat(x[top, 1], [0])[0] / len(top) - yb) / (np.add.reduceat(x_ref[top, 1], [0])[0] / len(top) - yb)
     wx = x[:, 0] - axx * x_ref[:, 0]
     wy = (x[:, 1] - yb) - ayy * (x_ref[:, 1] - yb)
     moved = float(np.sqrt(np.max(wx * wx + wy * wy))) if len(wx) else 0.0
