@@ -201,7 +201,7 @@ def _affine(sp, x, exx, eyy):
 def test_the_pair_set_is_not_stale_under_the_macroscopic_strain_alone():
     """The affine part of the motion costs (R + skin) ε of the skin, not 2 ε H: a 3 %
     compression of a 12-row specimen (the top row moves 0.36 ay, more than the skin of
-    0.2 R = 0.31) keeps the set; 20 % does not."""
+    0.1 R = 0.16) keeps the set; 20 % does not."""
     sp, ps = _pair_set()
     x, period = _affine(sp, sp.positions, 0.01, -0.03)
     assert 2 * np.abs(x - sp.positions).max() > ps.skin       # the old test (2 max|u| >= skin) rebuilt here

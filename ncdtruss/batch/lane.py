@@ -17,7 +17,9 @@ from ..assembly import Pattern
 from ..bonds import Bonds, decode_keys, pair_keys, pairs_within
 from ..dofs import build_dofmap
 
-SKIN = 0.2          # of R: the Verlet skin of the pair set
+SKIN = 0.1          # of R: the Verlet skin of the pair set (0.2 R before the strain was split off the
+                    # motion: the dense 14 x 17 case ran 25 % more states per second with 0.07-0.1 R,
+                    # its LU on fewer zero entries; 10 x 10 ensembles the same within the noise)
 
 
 def moved_past_skin(moved, shrink, outer, skin):
