@@ -82,10 +82,27 @@ def rigid(n, i, j, kxx, kxy, kyy, fix_y):
     """Which of ``n`` particles its bonds (i, j) hold in its free directions: the 2 × 2
     material stiffness Σ (c0/d0) n nᵀ of its bonds (components kxx, kxy, kyy per bond) is
     regular (only its xx part for a particle fixed in y). Returns (ok, trace of it)."""
+    return _rigidity(_stiffness_sums(np.concatenate([i, j]), n, kxx, kxy, kyy), fix_y)
+
+
+def rigid_at(particles, i, j, kxx, kxy, kyy, fix_y):
+    """:func:`rigid`'s answer for the sorted ``particles`` only (each one's sums over the
+    bonds in the same order, so the same numbers), from bonds that may touch others."""
     ends = np.concatenate([i, j])
+    m = len(particles)
+    at = np.minimum(np.searchsorted(particles, ends), max(m - 1, 0))
+    slot = np.where(particles[at] == ends, at, m) if m else np.zeros(len(ends), np.int64)
+    return _rigidity(_stiffness_sums(slot, m + 1, kxx, kxy, kyy)[:m], fix_y[particles])[0]
+
+
+def _stiffness_sums(ends, n, kxx, kxy, kyy):
     m = np.zeros((n, 3))
     for c, k in enumerate((kxx, kxy, kyy)):
         m[:, c] = np.bincount(ends, weights=np.concatenate([k, k]), minlength=n)
+    return m
+
+
+def _rigidity(m, fix_y):
     scale = m[:, 0] + m[:, 2]
     det = m[:, 0] * m[:, 2] - m[:, 1] ** 2
     ok = (scale > 0) & np.where(~fix_y, det > _RIGIDITY_TOL * scale ** 2, m[:, 0] > _RIGIDITY_TOL * scale)

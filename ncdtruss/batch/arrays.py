@@ -170,7 +170,7 @@ class BatchArrays:
         np.divide(period, self.period_ref, out=a[:, 0])
         a[:, 1] = (self.lane_mean(x.reshape(-1).take(self.top_y)) - self.y_base) / self.h_ref
         w = x - self.origin                         # the non-affine displacement
-        w -= a.take(self.particle_lane, axis=0) * self.x_ref_o
+        w -= (a[0] if len(a) == 1 else a.take(self.particle_lane, axis=0)) * self.x_ref_o
         w *= w
         m2 = w[:, 0] + w[:, 1]
         moved = np.zeros(len(self.lanes))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..dofs import build_dofmap, components, rigid
+from ..dofs import build_dofmap, components, rigid_at
 from ..records import append_row, make_row
 from ..state import RunEnded
 from .rules import lane_energy, lane_update, top_reaction
@@ -95,8 +95,8 @@ class LaneBook:
         ni, nj = p.i[near], p.j[near]
         w = self.c0 / p.d0[near]
         nx, ny = self.nx[near], self.ny[near]
-        ok, _ = rigid(self.specimen.n, ni, nj, w * nx * nx, w * nx * ny, w * ny * ny, self.fix_y)
-        if ok[ends].all() and (_still_joined(p.i[det], p.j[det], ni, nj) or
+        ok = rigid_at(ends, ni, nj, w * nx * nx, w * nx * ny, w * ny * ny, self.fix_y)
+        if ok.all() and (_still_joined(p.i[det], p.j[det], ni, nj) or
                                self._grounded(p.i[solve], p.j[solve], act)):
             return False
         dm = build_dofmap(self.specimen, self.st.x, self.st.period, p.bonds(), c0=self.c0, control=self.control.name)
