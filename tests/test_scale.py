@@ -205,3 +205,25 @@ def test_config_names_are_the_implemented_ones():
 
     assert set(config.SCHEMES) == set(SCHEMES)
     assert set(config.CONTROLS) == set(CONTROLS)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_rigidity_at_some_particles_is_rigidity_over_all(seed):
+    """dofs.rigid_at (the batch engine's test after a detachment) gives rigid's answer at
+    the particles asked for, from bonds that also touch others, bit for bit; the cases
+    include particles held and not held (fixed in y or not)."""
+    from ncdtruss.dofs import rigid, rigid_at
+
+    rng = np.random.default_rng(seed)
+    n, b = 40, 70
+    i = rng.integers(0, n - 1, b)
+    j = np.minimum(i + rng.integers(1, 6, b), n - 1)
+    ang = rng.uniform(0, np.pi, b)
+    ang[: b // 3] = 0.0                       # collinear bonds: some particles not held
+    w = rng.uniform(0.5, 2.0, b)
+    kxx, kxy, kyy = w * np.cos(ang) ** 2, w * np.cos(ang) * np.sin(ang), w * np.sin(ang) ** 2
+    fix_y = rng.random(n) < 0.3
+    ok, _ = rigid(n, i, j, kxx, kxy, kyy, fix_y)
+    some = np.unique(rng.integers(0, n, 12))
+    assert np.array_equal(rigid_at(some, i, j, kxx, kxy, kyy, fix_y), ok[some])
+    assert ok.any() and not ok.all()
