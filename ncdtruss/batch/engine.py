@@ -16,6 +16,7 @@ from its last equilibrium. The answers equal the scalar path's to those toleranc
 """
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -113,14 +114,7 @@ class Engine:
             d, nx, ny = A.geometry(x, period)
         R = A.residual(d, nx, ny, A.d0, A.solve, period, A.sigma)
         r = np.sqrt(A.dof_sum(R * R))
-        its = A.its.copy()
-        started = its > 0
-        r0 = np.where(started, A.r0, r)
-        conv = (r <= A.atol) | (started & ((r <= SNES_RTOL * r0) | A.small))
-        bad = ~conv & (~np.isfinite(r) | (its >= SNES_MAX_IT) | (started & (r > 1e3 * r0)))
-        slow = r > CHORD_RATE * A.rprev
-        stepping = np.flatnonzero(~conv & ~bad)
-        answering = np.flatnonzero(conv | bad)
+        its, r0, conv, slow, stepping, answering = (self._verdict_one if len(live) == 1 else self._verdicts)(A, r)
         g = stale = None          # (what only the answers read)
         if len(answering):
             g = A.event_values(d, A.d0, A.solve, A.bond, A.blocked)
@@ -132,6 +126,30 @@ class Engine:
                 self._guard(lane, lambda: self._answer(lane, k, bool(conv[k]), int(its[k]), cache))
         if len(stepping):
             self._steps(live, stepping, R, r, r0, slow, cache)
+
+    @staticmethod
+    def _verdicts(A, r):
+        """SNES's tests on every lane's residual norm r: (iterations so far, |R0|,
+        converged, chord too slow, the lanes to step, the lanes with an answer)."""
+        its = A.its.copy()
+        started = its > 0
+        r0 = np.where(started, A.r0, r)
+        conv = (r <= A.atol) | (started & ((r <= SNES_RTOL * r0) | A.small))
+        bad = ~conv & (~np.isfinite(r) | (its >= SNES_MAX_IT) | (started & (r > 1e3 * r0)))
+        return its, r0, conv, r > CHORD_RATE * A.rprev, np.flatnonzero(~conv & ~bad), np.flatnonzero(conv | bad)
+
+    @staticmethod
+    def _verdict_one(A, r):
+        """:meth:`_verdicts` of a batch of one lane, on Python floats (the same tests: a
+        lone specimen's Newton iterations cost a few µs less each)."""
+        its, rk = int(A.its[0]), float(r[0])
+        started = its > 0
+        r0k = float(A.r0[0]) if started else rk
+        conv = rk <= A.atol[0] or (started and (rk <= SNES_RTOL * r0k or bool(A.small[0])))
+        bad = not conv and (not math.isfinite(rk) or its >= SNES_MAX_IT or (started and rk > 1e3 * r0k))
+        done = conv or bad
+        return [its], (A.r0 if started else r), [conv], [rk > CHORD_RATE * A.rprev[0]], [] if done else [0], \
+            [0] if done else []
 
     def _answer(self, lane, k, converged, its, cache):
         x, period, d, nx, ny, g, r, stale = cache
