@@ -108,6 +108,7 @@ class BatchArrays:
             ln.solver.bind(self.rhs[self.do[k]:self.do[k + 1]], self.sol[self.do[k]:self.do[k + 1]])
         self.dof_lane = np.repeat(np.arange(len(lanes)), np.diff(self.do))
         self.dof_nonempty = np.flatnonzero(np.diff(self.do) > 0)
+        self.dof_nonempty_at = self.do[self.dof_nonempty]      # (where dof_sum's sums start)
         # where each lane's pair set was made (PairSet.stale)
         self.x_ref = np.concatenate([ln.pairs.x_ref for ln in lanes]) if lanes else np.zeros((0, 2))
         self.period_ref = np.array([ln.pairs.period_ref for ln in lanes])
@@ -138,6 +139,9 @@ class BatchArrays:
         lanes' fixed coordinates ``base_x`` (N, 2) and periods (for a lane without L)."""
         x = base_x.copy()
         x.reshape(-1)[self.fx_flat] = q[self.fx_dof]
+        if len(self.ldof) == 1:                 # (one lane)
+            k = int(self.ldof[0])
+            return x, (q[k:k + 1].copy() if k >= 0 else base_period.copy())
         period = np.where(self.ldof >= 0, q[np.maximum(self.ldof, 0)], base_period)
         return x, period
 
@@ -187,7 +191,7 @@ class BatchArrays:
         """The sum of ``values`` (nq,) over each lane's unknowns (0 for a lane without)."""
         out = np.zeros(len(self.lanes))
         if len(self.dof_nonempty):
-            out[self.dof_nonempty] = np.add.reduceat(values, self.do[self.dof_nonempty])
+            out[self.dof_nonempty] = np.add.reduceat(values, self.dof_nonempty_at)
         return out
 
     def event_values(self, d, d0, solve, bond, blocked):

@@ -182,6 +182,13 @@ class Engine:
                 ok[k] = True
             else:
                 self._guard(lane, lambda: self.handover(lane))
+        if len(live) == 1 and ok[0] and len(A.dof_nonempty_at):    # (one lane: the same updates on scalars)
+            A.q -= A.sol
+            z = A.dof_nonempty_at
+            A.small[0] = np.add.reduceat(A.sol * A.sol, z)[0] <= SNES_STOL ** 2 * np.add.reduceat(A.q * A.q, z)[0]
+            A.its[0] += 1
+            A.rprev[0], A.r0[0] = r[0], r0[0]
+            return
         if len(stepping) == len(live) and ok.all():
             A.q -= A.sol
         else:
