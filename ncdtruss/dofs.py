@@ -92,7 +92,11 @@ def rigid_at(particles, i, j, kxx, kxy, kyy, fix_y):
     m = len(particles)
     at = np.minimum(np.searchsorted(particles, ends), max(m - 1, 0))
     slot = np.where(particles[at] == ends, at, m) if m else np.zeros(len(ends), np.int64)
-    return _rigidity(_stiffness_sums(slot, m + 1, kxx, kxy, kyy)[:m], fix_y[particles])[0]
+    # the three components' sums in one bincount, component c in bins c (m + 1) + slot (each
+    # bin gets its own component's terms in the same order as rigid's)
+    bins = np.concatenate([slot, slot + (m + 1), slot + 2 * (m + 1)])
+    sums = np.bincount(bins, weights=np.concatenate([kxx, kxx, kxy, kxy, kyy, kyy]), minlength=3 * (m + 1))
+    return _rigidity(sums.reshape(3, m + 1)[:, :m].T, fix_y[particles])[0]
 
 
 def _stiffness_sums(ends, n, kxx, kxy, kyy):
