@@ -227,13 +227,15 @@ class BatchArrays:
         each bond (the same numbers as :func:`~ncdtruss.element.element_tangents`)."""
         with event("kernels"):
             pp = self.pa[lane] + solver.pp
-            on = solve[pp]
-            b = pp[on]                     # the bonds in the solve: the others add zeros
-            dd, dd0 = d[b], d0[b]
+            on = solve.take(pp)            # the bonds in the solve (the other pairs' entries are zeros)
+            dd, dd0 = d.take(pp), d0.take(pp)
             c0 = self.c0[lane]
-            k = np.zeros((len(pp), 7))             # (k, -k, 0): solver.take7 picks each entry's value
-            k[on, :3] = np.column_stack(stiffness_components(nx[b], ny[b], dd, dd0, axial_force(dd, dd0, c0), c0))
+            k = np.empty((len(pp), 7))             # (k, -k, 0): solver.take7 picks each entry's value
+            for c, kc in enumerate(stiffness_components(nx.take(pp), ny.take(pp), dd, dd0, axial_force(dd, dd0, c0),
+                                                        c0)):
+                k[:, c] = np.where(on, kc, 0.0)
             np.negative(k[:, :3], out=k[:, 3:6])
+            k[:, 6] = 0.0
         with event("assembly"):
             extra = None
             if len(solver.pattern.extra_slot):
