@@ -70,6 +70,22 @@ def timed(fn, reps):
     return median(ts), res
 
 
+def interleaved(fns, reps, tag=None):
+    """Time the functions of ``fns`` ({name: fn}) round by round: each round calls every
+    one once, so that a drift of the shared host's speed hits them all alike. Returns
+    {name: (median seconds, the seconds of each round, the last result)}."""
+    out = {k: ([], None) for k in fns}
+    for r in range(reps):
+        for k, fn in fns.items():
+            if tag:
+                progress(tag, f"round {r + 1} of {reps}: {k}")
+            t0 = perf()
+            res = fn()
+            out[k][0].append(perf() - t0)
+            out[k] = (out[k][0], res)
+    return {k: (median(ts), ts, res) for k, (ts, res) in out.items()}
+
+
 def peak_rss_gb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
 

@@ -6,8 +6,10 @@ event scheme's converged answer.
 
     python benchmarks/per_specimen.py [--specimens 8] [--repeats 3] [--csv DIR]
 
-Every time is a median over repeats of a whole set of default specimens (10 x 10, lambda
-0.5, the paper's cycle; specimen k of seed 0), divided by their number."""
+Every time is a median over rounds of a whole set of default specimens (10 x 10, lambda
+0.5, the paper's cycle; specimen k of seed 0), divided by their number; each round runs
+every configuration and the baseline once, in turn, and the ratio to the baseline is the
+median of the rounds' ratios, so that the shared host's drift hits all alike."""
 import os
 import sys
 
@@ -28,18 +30,20 @@ def cfgs(n, sets):
     return [C.config(10, f"specimen.index={k}", *sets) for k in range(n)]
 
 
-def ncdtruss_time(n, sets, batched, reps):
+def ncdtruss_fn(n, sets, batched):
     from ncdtruss import run
     from ncdtruss.batch import run_batch
 
     def go():
         cs = cfgs(n, sets)
         return run_batch(cs) if batched else [run(c) for c in cs]
-    t, res = C.timed(go, reps)
-    return t / n, res
+    return go
 
 
-def baseline_time(n, reps):
+BASELINE = "numpy/scipy baseline, relaxed 100"
+
+
+def baseline_fn(n):
     import baseline_scipy as B
 
     def go():
@@ -49,8 +53,7 @@ def baseline_time(n, reps):
             pos = B.generate(10, 10, 0.5, seed)
             out.append(B.run_relaxed(pos, 10, 10, increments=100))
         return out
-    t, res = C.timed(go, reps)
-    return t / n, res
+    return go
 
 
 def floor_per_iteration(reps=200):
@@ -110,31 +113,36 @@ def main():
     a = ap.parse_args()
     n, reps = (2, 1) if a.quick else (a.specimens, a.repeats)
     C.petsc()
+    fns = {BASELINE: baseline_fn(n)}
+    fns.update({label: ncdtruss_fn(n, sets, batched) for label, sets, batched in SCHEMES})
     with C.Load():
-        base, bres = baseline_time(n, reps)
+        times = C.interleaved(fns, reps, "per_specimen")
+    base, base_rounds, bres = times[BASELINE]
+    base /= n
     t = C.Table("per_specimen", f"Per default specimen (10 x 10, lambda 0.5, the paper's cycle), median of {reps} "
-                f"set(s) of {n}; baseline: numpy/scipy relaxed, 100 increments, {base * 1e3:.0f} ms",
+                f"round(s) of {n} (each round runs every configuration once, in turn); baseline: numpy/scipy "
+                f"relaxed, 100 increments, {base * 1e3:.0f} ms",
                 ["configuration", "ms per specimen", "baseline / this", "Newton its", "states",
                  "floor ms", "resid eps22 err"], [C.load_note()])
     ref = None
     rows = []
-    for label, sets, batched in SCHEMES:
-        C.progress("per_specimen", label)
-        with C.Load():
-            sec, res = ncdtruss_time(n, sets, batched, reps)
-        rows.append((label, sec, res))
+    for label, _, _ in SCHEMES:
+        sec, rounds, res = times[label]
+        # the ratio as the median of each round's (the host's drift between rounds cancels)
+        ratio = C.median([b / x for b, x in zip(base_rounds, rounds)])
+        rows.append((label, sec / n, ratio, res))
         if ref is None:
             ref = res
     fl = floor_per_iteration()
-    for label, sec, res in rows:
+    for label, sec, ratio, res in rows:
         its = np.mean([r.summary["newton_iterations"] for r in res])
         states = np.mean([r.summary["states"] for r in res])
         err = C.median([abs(r.summary["residual_eps22"] / q.summary["residual_eps22"] - 1)
                         for r, q in zip(res, ref) if r.outcome == q.outcome == "completed"])
-        t.add(label, [sec, base / sec, its, states, its * fl, err], [C.fmt_ms, ".1f", ".0f", ".0f",
-                                                                     C.fmt_ms, ".1e"])
+        t.add(label, [sec, ratio, its, states, its * fl, err], [C.fmt_ms, ".1f", ".0f", ".0f",
+                                                                C.fmt_ms, ".1e"])
     its_b = np.mean([r["summary"]["newton_iterations"] for r in bres])
-    t.add("numpy/scipy baseline, relaxed 100", [base, 1.0, its_b, np.nan, np.nan, np.nan],
+    t.add(BASELINE, [base, 1.0, its_b, np.nan, np.nan, np.nan],
           [C.fmt_ms, ".1f", ".0f", "", "", ""])
     t.notes.append(f"floor per Newton iteration (residual + tangent + PETSc LU of one specimen): {fl * 1e3:.3f} ms")
     su = startup(max(reps, 5))
