@@ -92,18 +92,16 @@ def rigid_at(particles, i, j, kxx, kxy, kyy, fix_y):
     m = len(particles)
     at = np.minimum(np.searchsorted(particles, ends), max(m - 1, 0))
     slot = np.where(particles[at] == ends, at, m) if m else np.zeros(len(ends), np.int64)
-    # the three components' sums in one bincount, component c in bins c (m + 1) + slot (each
-    # bin gets its own component's terms in the same order as rigid's)
-    bins = np.concatenate([slot, slot + (m + 1), slot + 2 * (m + 1)])
-    sums = np.bincount(bins, weights=np.concatenate([kxx, kxx, kxy, kxy, kyy, kyy]), minlength=3 * (m + 1))
-    return _rigidity(sums.reshape(3, m + 1)[:, :m].T, fix_y[particles])[0]
+    return _rigidity(_stiffness_sums(slot, m + 1, kxx, kxy, kyy)[:m], fix_y[particles])[0]
 
 
-def _stiffness_sums(ends, n, kxx, kxy, kyy):
-    m = np.zeros((n, 3))
-    for c, k in enumerate((kxx, kxy, kyy)):
-        m[:, c] = np.bincount(ends, weights=np.concatenate([k, k]), minlength=n)
-    return m
+def _stiffness_sums(slot, n, kxx, kxy, kyy):
+    """(n, 3): the sums of (kxx, kxy, kyy) of each bond's two ends (``slot`` = the bins of
+    the i ends, then the j ends), in one bincount (component c in bins c n + slot: each
+    bin gets its own component's terms in their order)."""
+    bins = np.concatenate([slot, slot + n, slot + 2 * n])
+    sums = np.bincount(bins, weights=np.concatenate([kxx, kxx, kxy, kxy, kyy, kyy]), minlength=3 * n)
+    return sums.reshape(3, n).T
 
 
 def _rigidity(m, fix_y):

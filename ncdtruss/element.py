@@ -41,14 +41,19 @@ def geometry_components(x, period, i, j, shift):
     return geometry_gathered(np.asarray(x).reshape(-1), period, (i2, i2 + 1, j2, j2 + 1), shift)
 
 
-def geometry_gathered(xf, period, flat, shift):
+def geometry_gathered(xf, period, flat, shift, seam=None):
     """:func:`geometry_components` of flat positions ``xf`` (2n,) with the bonds' flat
     coordinate indices ``flat`` = (2i, 2i + 1, 2j, 2j + 1) given (kept by a caller that
-    evaluates the same bonds many times)."""
+    evaluates the same bonds many times). With ``seam`` = (indices, shifts) of the bonds
+    whose shift is not 0, the period is added to those only (``shift`` unused; ``period``
+    then one value or one per seam bond): the same numbers in fewer passes."""
     xi, yi, xj, yj = flat
     rx = xf.take(xj)
     rx -= xf.take(xi)
-    rx += shift * period
+    if seam is None:
+        rx += shift * period
+    else:
+        rx[seam[0]] += seam[1] * period
     ry = xf.take(yj)
     ry -= xf.take(yi)
     d = np.sqrt(rx * rx + ry * ry)

@@ -12,7 +12,7 @@ import numpy as np
 
 from .._petsc import event
 from .lane import moved_past_skin
-from ..element import axial_force, stiffness_components
+from ..element import axial_force, geometry_gathered, stiffness_components
 
 
 def _offsets(sizes):
@@ -149,16 +149,8 @@ class BatchArrays:
         """Lengths d (P,) and unit vector components nx, ny (P,) of every pair (the
         numbers of :func:`~ncdtruss.element.geometry_gathered`; the period term is
         added to the seam pairs only, the others' is 0)."""
-        xf = x.reshape(-1)
-        xi, yi, xj, yj = self.flat
-        rx = xf.take(xj)
-        rx -= xf.take(xi)
-        rx[self.seam] += self.seam_s * (period[0] if len(self.lanes) == 1 else period.take(self.seam_lane))
-        ry = xf.take(yj)
-        ry -= xf.take(yi)
-        d = np.sqrt(rx * rx + ry * ry)
-        inv = 1.0 / d
-        return d, rx * inv, ry * inv
+        per = period[0] if len(self.lanes) == 1 else period.take(self.seam_lane)
+        return geometry_gathered(x.reshape(-1), per, self.flat, None, seam=(self.seam, self.seam_s))
 
     def lane_max(self, values):
         """The largest of ``values`` (P,) over each lane's pairs (−inf for a lane without)."""

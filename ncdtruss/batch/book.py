@@ -96,8 +96,8 @@ class LaneBook:
         w = self.c0 / p.d0[near]
         nx, ny = self.nx[near], self.ny[near]
         ok = rigid_at(ends, ni, nj, w * nx * nx, w * nx * ny, w * ny * ny, self.fix_y)
-        if ok.all() and (_still_joined(p.i[det], p.j[det], ni, nj) or
-                               self._grounded(p.i[solve], p.j[solve], act)):
+        if ok.all() and (_still_joined(p.i[det], p.j[det], ni, nj)
+                         or self._grounded(p.i[solve], p.j[solve], act)):
             return False
         dm = build_dofmap(self.specimen, self.st.x, self.st.period, p.bonds(), c0=self.c0, control=self.control.name)
         return not (np.array_equal(dm.active, act) and np.array_equal(dm.free_flat, self.solver.dm.free_flat))
