@@ -252,3 +252,32 @@ def test_the_batch_and_a_lane_agree_on_a_stale_pair_set(monkeypatch):
     monkeypatch.setattr(E.Engine, "_iterate", checked)
     run_batch([_cfg(k, load__control="strain", load__increments=20, load__targets=[0.0, -0.2]) for k in range(2)])
     assert seen["checks"] > 100 and seen["stale"] > 0
+
+
+@pytest.mark.parametrize("nx, ny, disorder, detach, peak", [(4, 4, 0.125, 1e-3, -0.125),
+                                                           (4, 6, 0.021020494166126284, 1e-4, -0.06709841160128034)])
+def test_a_new_pair_set_keeps_the_unknowns_layout(monkeypatch, nx, ny, disorder, detach, peak):
+    """A lane whose pair set goes stale in the middle of a step or a root bracket keeps its
+    DOF map (the bonds are the same; the scalar path builds the map when they change), so
+    the unknowns of the bracket's ends keep one layout. Found by the fuzz test: tiny
+    specimens under 7-12 % strain, where a map built again at the new positions had other
+    rattlers, and the secant between the ends failed on arrays of two lengths."""
+    from ncdtruss.batch import scheme
+
+    built = []
+    real = scheme.LaneSolver
+
+    def spy(*a, **k):
+        built.append(a[-1] if len(a) > 6 else k.get("dm"))
+        return real(*a, **k)
+
+    monkeypatch.setattr(scheme, "LaneSolver", spy)
+    cfg = Config()
+    s = cfg.specimen
+    s.nx, s.ny, s.disorder, s.connectivity, s.seed = nx, ny, disorder, 1.0, 0
+    cfg.material.detach_strain = detach
+    cfg.load.control, cfg.load.targets, cfg.load.increments = "strain", [0.0, peak, 0.0], 3
+    cfg.scheme.name, cfg.scheme.reattach = "event", "after_leaving"
+    res = run(cfg.validate())
+    assert res.outcome == "completed" and len(res["state"]) > 40
+    assert any(dm is not None for dm in built)      # a pair set went stale and kept its map

@@ -103,8 +103,10 @@ class LaneSolver:
     factorization reused (a chord step) until :meth:`refresh` asks for a new one.
     """
 
-    def __init__(self, specimen, pairs: PairSet, x, period, control, c0):
-        self.dm = dm = build_dofmap(specimen, x, period, pairs.bonds(), c0=c0, control=control)
+    def __init__(self, specimen, pairs: PairSet, x, period, control, c0, dm=None):
+        # (dm: the DOF map of the same bonds, kept when only the pair set is new)
+        self.dm = dm = dm if dm is not None else build_dofmap(specimen, x, period, pairs.bonds(), c0=c0,
+                                                              control=control)
         g = dm.gdof
         act = dm.active
         self.in_pattern = act[pairs.i] & act[pairs.j]   # pairs between particles in the solve

@@ -48,12 +48,13 @@ class Lane(LaneBook):
         self.done = False
 
     # -- structure ---------------------------------------------------------------------
-    def build(self):
-        """DOF map, pattern and PETSc objects at the current positions (and the masks)."""
+    def build(self, dm=None):
+        """DOF map, pattern and PETSc objects at the current positions (and the masks);
+        ``dm``: the DOF map to keep (the bonds are the same: only the pair set is new)."""
         if getattr(self, "solver", None) is not None:
             self.solver.destroy()
         st = self.st
-        self.solver = LaneSolver(self.specimen, self.pairs, st.x, st.period, self.control.name, self.c0)
+        self.solver = LaneSolver(self.specimen, self.pairs, st.x, st.period, self.control.name, self.c0, dm)
         self.solve_mask = self.blocked_mask = self.qi = None   # new arrays (the batch shares them again)
         self.solver_base_x = st.x.copy()
         self.solver_base_period = st.period
@@ -123,7 +124,10 @@ class Lane(LaneBook):
             st.x = x.copy()
         if stale:        # a pair outside the set may come within R
             self.pairs = PairSet(st.x, st.period, self.pairs.bonds(), self.radius, self.specimen.n, self.rows)
-            self.build()
+            # the same bonds: the same DOF map (as the scalar path, which builds it when the
+            # bonds change): the unknowns keep their layout in the middle of a step or a
+            # root bracket (a map rebuilt at the new positions could differ there)
+            self.build(self.solver.dm)
             self.q = self.unknowns()
             _, _, self.d, self.nx, self.ny = self.evaluate(self.q)
             self.g = None
