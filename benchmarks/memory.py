@@ -33,7 +33,7 @@ BASE = ["specimen.disorder=0.5", "specimen.connectivity=1.1", "load.targets=[0,-
         "scheme.name=relaxed", "solver.linear=gamg"]
 
 
-def child(n, out):
+def child(n, out, replicated=False):
     """One run, the high-water mark after each phase written to ``out`` (one file per rank)."""
     import resource
 
@@ -58,24 +58,36 @@ def child(n, out):
             return out
         setattr(target or mod, name, wrapped)
 
+    from ncdtruss import strip_run
+    from ncdtruss.execute import make_run
+
     after(driver, "generate", "specimen")
-    after(driver, "initial_bonds", "bonds")
+    after(driver, "initial_bonds_and_near", "bonds")
     after(topology, "build", "topology")
     after(moduli, "initial_moduli", "moduli", target=driver)
+    # the same phases of a run on strips (mpiexec; --replicated: the replicated run)
+    after(strip_run, "generate_local", "specimen")
+    after(strip_run, "local_pairs", "bonds")
+    after(strip_run.StripTopology, "_build", "topology")
+    after(strip_run, "strip_moduli", "moduli")
     mark("interpreter")
     world = PETSc.COMM_WORLD
-    cfg = load(None, [f"specimen.nx={n}", f"specimen.ny={n}", *BASE])
-    summary = driver.Run(cfg, comm=world if world.getSize() > 1 else None).run().summary
+    cfg = load(None, [f"specimen.nx={n}", f"specimen.ny={n}", *BASE]).validate()
+    comm = world if world.getSize() > 1 else None
+    run = driver.Run(cfg, comm=comm) if replicated else make_run(cfg, comm=comm)
+    summary = run.run().summary
     mark("increment")
     with open(f"{out}.{world.getRank():04d}.json", "w") as fh:
         json.dump({"peaks": peaks, "outcome": summary["outcome"]}, fh)
 
 
-def measure(n, ranks, timeout):
+def measure(n, ranks, timeout, replicated=False):
     import tempfile
 
     with tempfile.TemporaryDirectory(prefix="ncd_mem_") as tmp:
         cmd = [sys.executable, os.path.abspath(__file__), "--child", str(n), os.path.join(tmp, "r")]
+        if replicated:
+            cmd.append("--replicated")
         if ranks > 1:
             cmd = ["mpiexec", "-n", str(ranks)] + cmd
         res = run_cmd(cmd, timeout)
@@ -91,10 +103,12 @@ def main(argv=None):
     ap.add_argument("--sizes", default="100,316", help="comma list of n (n x n particles)")
     ap.add_argument("--ranks", default="1", help="comma list of MPI rank counts")
     ap.add_argument("--timeout", type=float, default=1800.0)
+    ap.add_argument("--replicated", action="store_true",
+                    help="under MPI, the replicated run (every rank holds the specimen) instead of strips")
     ap.add_argument("--child", nargs=2, help=argparse_suppress())
     a = ap.parse_args(argv)
     if a.child:
-        return child(int(a.child[0]), a.child[1])
+        return child(int(a.child[0]), a.child[1], a.replicated)
     sizes = [100] if a.quick else [int(s) for s in a.sizes.split(",")]
     head = ["n x n", "N", "ranks"] + [f"{p} MB" for p in PHASES] + ["largest rank MB", "B/particle", "status"]
     table = Table("memory", "peak RSS after each phase, summed over ranks (MB); B/particle = (peak - interpreter) / N",
@@ -102,7 +116,7 @@ def main(argv=None):
     for n in sizes:
         for ranks in [int(r) for r in a.ranks.split(",")]:
             progress("memory", f"{n} x {n} on {ranks} rank(s)")
-            got, err = measure(n, ranks, a.timeout)
+            got, err = measure(n, ranks, a.timeout, a.replicated)
             N = n * n
             if got is None:
                 table.add(f"{n} x {n}", [fmt_n(N), ranks] + [None] * (len(PHASES) + 2) + [err])

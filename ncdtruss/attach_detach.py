@@ -31,6 +31,7 @@ class Update:
     detached_energy: float        # their elastic energy at detachment (E_det increment)
     attached: Bonds        # new bonds (d0 = d)
     blocked: np.ndarray    # sorted keys of pairs barred from re-attaching
+    kept: np.ndarray = None  # (b,) bool: the bonds of before that stay (in front of ``bonds``)
 
     @property
     def changed(self) -> bool:
@@ -76,4 +77,4 @@ def update(x, period, bonds: Bonds, active_bonds, radius, detach_strain, c0=1.0,
     inactive = ~active_bonds[keep]
     if inactive.any():
         kept.d0[inactive] = d[keep][inactive]
-    return Update(kept.concat(attached), detached, d[detach], e_det, attached, blocked)
+    return Update(kept.concat(attached), detached, d[detach], e_det, attached, blocked, keep)

@@ -37,11 +37,11 @@ def descent_step(problem, solver, q, sigma, mu, max_move=None):
     scale = problem.diag_mean(data) or problem.c0
     data[problem.pattern.diag_slot] += mu * scale
     dq = solver.linear_solve(data, -R)
-    rnorm = float(np.abs(R).max()) if len(R) else 0.0
-    if dq is None or not (dq @ R < 0):
+    rnorm = problem.amax(R)
+    if dq is None or not (problem.dot(dq, R) < 0):
         return q, False, rnorm
     if max_move is not None:
-        big = float(np.abs(dq).max())
+        big = problem.amax(dq)
         if big > max_move:
             dq *= max_move / big
     q1 = q + dq

@@ -19,7 +19,7 @@ import numpy as np
 
 from ._petsc import event
 from .budget import Budget
-from .bonds import VerletList, check_radius, initial_bonds_and_near, interaction_radius
+from .bonds import VerletList, check_radius, initial_bonds_and_near, interaction_radius, pairs_within
 from .config import Config
 from .control import make_control
 from .moduli import initial_moduli, normalization
@@ -104,6 +104,37 @@ class Run:
         xf = np.asarray(x).reshape(-1)
         top, bottom = self._rows_y
         return float(xf.take(top).sum() / len(top) - xf.take(bottom).sum() / len(bottom))
+
+    # -- the answers a distributed run (ncdtruss.strip_run) gets from every process;
+    # here from this one alone
+    def allmax(self, value):
+        return value
+
+    def anyall(self, flag) -> bool:
+        return bool(flag)
+
+    def search(self, x, period, radius):
+        """(i, j, shift, d) of the pairs within ``radius``."""
+        return pairs_within(x, period, radius)
+
+    def count_bonds(self, bonds) -> int:
+        return len(bonds)
+
+    def detached_energy(self, up) -> float:
+        return up.detached_energy
+
+    def bonds_updated(self, up):
+        """The attach-detach update ``up`` was applied to the state's bonds."""
+
+    def loggable(self, kind, bonds, values):
+        """The bonds of an update (``kind`` 0 detached, 1 attached) that go to the event
+        log, their ``values``, and further columns for the log's order (none here)."""
+        return bonds, values, ()
+
+    def direction_stats(self, events, records) -> dict:
+        from .records import direction_stats
+
+        return direction_stats(self.specimen, self.initial_bonds, events, records)
 
     def _solver_keywords(self) -> dict:
         return dict(linear=self.cfg.solver.linear, direct_max_dofs=self.cfg.solver.direct_max_dofs, comm=self.comm)

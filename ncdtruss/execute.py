@@ -18,6 +18,20 @@ def run(cfg: Config | None = None, specimen: Specimen | None = None, observers=(
     return execute(Run(cfg, specimen, observers))
 
 
+def make_run(cfg: Config, observers=(), comm=None, restart=False):
+    """The run of a validated ``cfg`` on the processes of ``comm`` (None: this one): under MPI
+    on strips, nothing replicated (:mod:`ncdtruss.strip_run`) when the run can go there,
+    else replicated (:mod:`ncdtruss.distributed`)."""
+    if comm is not None and comm.getSize() > 1:
+        from .strip_run import StripRun, strip_run_possible
+
+        if not strip_run_possible(cfg, restart):
+            run = StripRun(cfg, observers=observers, comm=comm)
+            run.outdir = cfg.output.dir
+            return run
+    return Run(cfg, observers=observers, comm=comm)
+
+
 def execute(run, restart=False):
     """Run ``run`` through the batch engine (a batch of one) when it can take it
     (:func:`ncdtruss.batch.eligible`), else the scalar path; returns its Result."""

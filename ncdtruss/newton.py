@@ -149,7 +149,8 @@ class KspSetup:
         if particles_only in self._nns:
             return self._nns[particles_only]
         p = self.problem
-        c = p.base_x - p.base_x.mean(axis=0)
+        # (about the specimen's mean position: on a strip the same point on every process)
+        c = p.base_x - (p.centre if hasattr(p, "centre") else p.base_x.mean(axis=0))
         modes = np.zeros((3, 2 * len(c)))
         modes[0, 0::2] = 1.0
         modes[1, 1::2] = 1.0
@@ -159,10 +160,13 @@ class KspSetup:
         lo, hi = min(p.lo, n), min(p.hi, n)
         vecs = []
         for m in modes:
-            full = np.zeros(n)
-            full[: p.nfree] = m[p.dm.free_flat]
             v = self._vec(n)
-            v.setArray(full[lo:hi])
+            if getattr(p, "distributed_local", False):
+                v.setArray(p.owned_modes(m, n))
+            else:
+                full = np.zeros(n)
+                full[: p.nfree] = m[p.dm.free_flat]
+                v.setArray(full[lo:hi])
             for u in vecs:  # Gram-Schmidt with PETSc's (parallel) dot products
                 v.axpy(-v.dot(u), u)
             v.normalize()
@@ -264,13 +268,18 @@ class NewtonSolver(KspSetup):
         self._snes = snes
 
     # -- vectors <-> numpy -------------------------------------------------------------
-    def _set(self, v, full):
+    def _set(self, v, full, rows=False):
+        """Set ``v`` from an unknown vector, or (``rows``) from a residual-like vector."""
         p = self.problem
-        v.setArray(full if p.partition is None else full[p.lo:p.hi])
+        v.setArray(p.rows_of(full) if rows else p.owned_of(full))
 
     def _get_full(self, v) -> np.ndarray:
-        a = v.getArray(readonly=True)
+        """The problem's unknown vector of ``v``: all of it (serial, or gathered from every
+        process), or on a strip the unknowns its bonds need (:mod:`ncdtruss.strip_problem`)."""
         p = self.problem
+        if getattr(p, "distributed_local", False):
+            return self._read(v).copy()
+        a = v.getArray(readonly=True)
         return a.copy() if p.partition is None else p.partition.allgather(a)
 
     def _read(self, X):
@@ -375,9 +384,10 @@ class NewtonSolver(KspSetup):
         q = self._get_full(self._xv)
         if history:
             self.history = np.asarray(snes.getConvergenceHistory()[0], float)
-        ok = reason > 0 and np.isfinite(q).all()
-        if not ok and np.isfinite(q).all():
-            fnorm = float(np.linalg.norm(p.residual(q, self.sigma)))  # recomputed: SNES may keep a stale norm
+        finite = p.all_finite(q)
+        ok = reason > 0 and finite
+        if not ok and finite:
+            fnorm = p.norm(p.residual(q, self.sigma))  # recomputed: SNES may keep a stale norm
             if np.isfinite(fnorm) and fnorm <= p.floor:
                 ok = True
         return q, bool(ok), int(reason), int(its)
@@ -410,7 +420,7 @@ class NewtonSolver(KspSetup):
         self._factored = False        # the matrix no longer holds Newton's Jacobian
         self.A.set_values(data)
         ksp.setOperators(self.A.mat)
-        self._set(self._bv, rhs)
+        self._set(self._bv, rhs, rows=True)
         for attempt in range(2):
             try:
                 ksp.solve(self._bv, self._sv)
@@ -424,7 +434,7 @@ class NewtonSolver(KspSetup):
         if failed:
             return None
         s = self._get_full(self._sv)
-        return s if np.isfinite(s).all() else None
+        return s if self.problem.all_finite(s) else None
 
     def destroy(self):
         for obj in reversed(self._owned):

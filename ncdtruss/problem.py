@@ -56,7 +56,28 @@ def newton_tolerances(x, d0, ndof, c0):
     return atol, max(RESIDUAL_FLOOR * c0, 10.0 * atol)
 
 
-class TrussProblem:
+class FullVectors:
+    """Reductions over full vectors (the same on every process); a strip's problem
+    (:mod:`ncdtruss.strip_problem`) sums its rows over the processes instead."""
+
+    @staticmethod
+    def dot(q, r) -> float:
+        return float(q @ r)
+
+    @staticmethod
+    def amax(a) -> float:
+        return float(np.abs(a).max()) if len(a) else 0.0
+
+    @staticmethod
+    def norm(r) -> float:
+        return float(np.linalg.norm(r))
+
+    @staticmethod
+    def all_finite(a) -> bool:
+        return bool(np.isfinite(a).all())
+
+
+class TrussProblem(FullVectors):
     """Residual, Jacobian and energy of one bond set.
 
     specimen  : :class:`~ncdtruss.specimen.Specimen` (the boundary rows)
@@ -232,6 +253,12 @@ class TrussProblem:
         x.reshape(-1)[self.dm.free_flat] = q[: self.nfree]
         period = q[self.dm.ldof] if self.dm.ldof >= 0 else self.base_period
         return x, float(period)
+
+    def owned_of(self, q) -> np.ndarray:
+        """This process's rows of a full vector (what it sets in a PETSc vector)."""
+        return q if self.partition is None else q[self.lo:self.hi]
+
+    rows_of = owned_of     # (a residual is a full vector too)
 
     def state_from_needed(self, qn):
         """Positions and L from the unknowns this process reads (``needed``; serial: all)."""

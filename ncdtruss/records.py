@@ -83,7 +83,7 @@ def _row(run, st, branch, increment, rnd, elastic):
     force, sigma = run.control.force_and_sigma(st, problem)
     u = problem.energy(problem.pack(st.x, st.period))
     return make_row(run, st, branch, increment, rnd, elastic, force, sigma, u, problem.dm.n_rattlers,
-                    len(st.bonds))
+                    run.count_bonds(st.bonds))
 
 
 def make_row(run, st, branch, increment, rnd, elastic, force, sigma, u, rattlers, nbonds) -> dict:
@@ -205,7 +205,7 @@ def summary(run, st, records, events, wall) -> dict:
                   "plastic_poisson": -last["eps11"] / last["eps22"] if unloaded and last["eps22"] != 0 else None})
     if st.outcome == RUNAWAY:
         s["runaway_sigma22"] = run.control.sigma(st.load)
-    s.update(direction_stats(run.specimen, ib, events, records))
+    s.update(run.direction_stats(events, records))
     return s
 
 

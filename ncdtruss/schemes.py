@@ -25,7 +25,7 @@ import math
 import numpy as np
 
 from ._petsc import event
-from .bonds import pair_keys, pairs_within
+from .bonds import pair_keys
 from .element import geometry
 from .ladder import DESCENDED, HALVE, reach
 from .outcomes import SOLVER_FAILURE
@@ -96,7 +96,7 @@ def event_value(run, st, cand) -> float:
         if len(cand[0]):
             _, d, _ = geometry(st.x, st.period, *cand)
             g = max(g, float(np.max((run.radius - d) / run.radius)))
-        return g
+        return run.allmax(g)
 
 
 def candidates(run, st):
@@ -104,7 +104,7 @@ def candidates(run, st):
     (the step's largest displacement is checked against the 0.2 R skin)."""
     with event("search"):
         n = run.specimen.n
-        ci, cj, cs, _ = pairs_within(st.x, st.period, 1.2 * run.radius)
+        ci, cj, cs, _ = run.search(st.x, st.period, 1.2 * run.radius)
         keys = pair_keys(ci, cj, cs, n)
         new = ~np.isin(keys, st.bonds.keys(n))
         if run.reattach == "after_leaving" and len(st.blocked):
@@ -145,7 +145,7 @@ def advance_event(run, st, start, target, branch, increment, ends, elastic=False
             settle(run, st, nxt, branch, increment)
             cur, step, halvings, elastic = nxt, hmax, 0, False
             continue
-        moved = 2.0 * float(np.hypot(*(st.x - lo[0]).T).max()) + abs(st.period - lo[1])
+        moved = 2.0 * run.allmax(float(np.hypot(*(st.x - lo[0]).T).max())) + abs(st.period - lo[1])
         if moved > 0.2 * run.radius:  # two particles may have closed the skin: rebuild the list
             cand = candidates(run, st)
         g_hi = event_value(run, st, cand)

@@ -40,7 +40,7 @@ def solve_at(run, st, load) -> bool:
     st.x, st.period = saved[0], saved[1]
     control.apply(st, problem, saved[2])
     st.load = saved[2]
-    if reason == SNES_DIVERGED_FNORM_NAN and not np.isfinite(problem.residual(q0, control.sigma(load))).all():
+    if reason == SNES_DIVERGED_FNORM_NAN and not problem.all_finite(problem.residual(q0, control.sigma(load))):
         raise RunEnded(SOLVER_FAILURE, f"non-finite residual (NaN/Inf) in the state at load {load:.6g}"
                                        f"{nonfinite_where(st)}")
     return False
@@ -82,22 +82,25 @@ def update_bonds(run, st) -> bool:
         up = update(st.x, st.period, st.bonds, problem.dm.active_bonds, run.radius, run.detach_strain, run.c0,
                     max(state, 0), st.blocked, run.reattach, candidates=run.verlet)
     st.blocked = up.blocked
-    st.last_detached = len(up.detached) > 0
+    # (on strips, run.anyall and the counts are over every process: all take the same branch)
+    st.last_detached = run.anyall(len(up.detached) > 0)
     st.bonds = up.bonds  # (unchanged: rattler rest lengths may have followed)
-    if not up.changed:
+    run.bonds_updated(up)
+    if not run.anyall(up.changed):
         return False
     if st.new_avalanche:
         st.avalanche += 1
         st.new_avalanche = False
-    st.detachments += len(up.detached)
-    st.attachments += len(up.attached)
-    st.e_det += up.detached_energy
+    st.detachments += run.count_bonds(up.detached)
+    st.attachments += run.count_bonds(up.attached)
+    st.e_det += run.detached_energy(up)
     for kind, b, d in ((0, up.detached, up.detached_length), (1, up.attached, up.attached.d0)):
         if len(b):
             (st.detached_since if kind == 0 else st.attached_since).append(b)
+            b, d, order = run.loggable(kind, b, d)
             m = len(b)
             st.events.append((np.full(m, state), np.full(m, st.load), np.full(m, kind, int), b.i, b.j, b.shift,
-                              d, b.d0, np.full(m, st.avalanche)))
+                              d, b.d0, np.full(m, st.avalanche)) + order)
     run.topology.drop(st)
     run.budget.check(st)
     return True

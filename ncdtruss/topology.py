@@ -87,7 +87,7 @@ class LiveTopology:
         if self.problem is None:
             st.topology_x, st.topology_period = st.x.copy(), st.period
             spare, self._spare = self._spare, None
-            dm = build_dofmap(self.specimen, st.x, st.period, st.bonds, c0=self.c0, control=self.control)
+            dm = self._dofmap(st)
             if spare is not None and not (spare[0].ndof > 0 and spare[0].can_share_pattern(dm, st.bonds)):
                 self._destroy(st, spare)
                 spare = None
@@ -112,10 +112,17 @@ class LiveTopology:
         first, self.first_pattern = self.first_pattern, None
         if first is not None and st.bonds is first[0] and np.array_equal(st.x, self.specimen.positions):
             return first[1]         # (the run's first topology: the search that made the bonds)
-        vi, vj, vs, _ = pairs_within(st.x, st.period, self.radius * (1.0 + PATTERN_MARGIN))
+        vi, vj, vs, _ = self._pairs_within(st.x, st.period, self.radius * (1.0 + PATTERN_MARGIN))
         n = self.specimen.n
         b = st.bonds
         return np.union1d(pair_keys(b.i, b.j, b.shift, n), pair_keys(vi, vj, vs, n))
+
+    def _dofmap(self, st):
+        return build_dofmap(self.specimen, st.x, st.period, st.bonds, c0=self.c0, control=self.control)
+
+    @staticmethod
+    def _pairs_within(x, period, radius):
+        return pairs_within(x, period, radius)
 
     def _build(self, bonds, x, period, **kw):
         self.problem, self.solver = build(self.specimen, bonds, x, period, self.control, self.c0,

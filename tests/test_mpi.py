@@ -67,10 +67,13 @@ def test_two_ranks_give_the_serial_records(tmp_path, case):
         else:
             assert np.array_equal(x, y), k
     ea, eb = read_table(str(tmp_path / "serial" / "events.csv")), read_table(str(tmp_path / "mpi" / "events.csv"))
+    # the same events in the same order (on strips each process logs its own bonds; the
+    # logs merged by update and serial bond order)
     for k in ("state", "kind", "i", "j", "shift"):
         assert np.array_equal(np.asarray(ea[k]), np.asarray(eb[k])), k
     sa, sb = read_summary(str(tmp_path / "serial")), read_summary(str(tmp_path / "mpi"))
     assert sa["processes"] == 1 and sb["processes"] == 2
+    assert sb["distribution"] == "strips"     # (nothing replicated: ncdtruss.strip_run)
     assert sa["detachments"] == sb["detachments"] > 0 and sa["outcome"] == sb["outcome"]
 
 
@@ -124,3 +127,49 @@ def test_two_ranks_write_the_series_in_pieces_that_make_the_serial_states(tmp_pa
     a, b = read_state(str(tmp_path / "serial"), "last"), read_state(str(tmp_path / "mpi"), "last")
     assert np.array_equal(a.i, b.i) and np.array_equal(a.j, b.j) and np.array_equal(a.shift, b.shift)
     assert np.allclose(a.positions, b.positions, rtol=1e-10, atol=1e-12)
+
+
+STRIP_SCRIPT = """
+import numpy as np
+from ncdtruss._petsc import get_petsc
+from ncdtruss.config import load
+from ncdtruss.execute import make_run
+from ncdtruss.bonds import initial_bonds
+from ncdtruss.driver import make_specimen
+
+PETSc = get_petsc()
+world = PETSc.COMM_WORLD
+mpi = world.tompi4py()
+cfg = load(None, ["specimen.nx=20", "specimen.ny=30"]).validate()
+run = make_run(cfg, comm=world)
+v = run.view
+whole = make_specimen(cfg)   # (the serial specimen, for the comparison only)
+n = whole.n
+# each process holds its strip: the owned rows and the ghost rows, the serial positions
+assert v.n < 0.75 * n, (v.n, n)
+lay = v.layout
+assert np.array_equal(v.positions, whole.positions[lay.g0:lay.g1])
+owned = mpi.allreduce(int(v.owned_mask.sum()))
+assert owned == n
+# the bonds with an owned end; counted once (by the owner of I) they are the serial bonds
+ref = initial_bonds(whole.positions, whole.period0, run.radius)
+b = run.initial_bonds
+assert len(b) < 0.75 * len(ref)
+own = v.owned_bonds(b)
+keys = np.concatenate(mpi.allgather(((b.i[own] + lay.g0) * n + b.j[own] + lay.g0) * 3 + b.shift[own] + 1))
+assert np.array_equal(np.sort(keys), np.sort(ref.keys(n)))
+res = run.run()
+if world.getRank() == 0:
+    print("OK", res.summary["outcome"], res.summary["distribution"], res.summary["particles"])
+"""
+
+
+def test_a_run_on_strips_holds_only_its_strip(tmp_path):
+    """Under mpiexec each process holds its rows and the ghost rows (the serial positions
+    there), and the bonds with an owned end: counted once, they are the serial bonds."""
+    script = tmp_path / "strips.py"
+    script.write_text(STRIP_SCRIPT)
+    p = subprocess.run(["mpiexec", "-n", "2", sys.executable, str(script)], capture_output=True, text=True,
+                       env=ENV, timeout=600, cwd=str(tmp_path))
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "OK completed strips 600" in p.stdout

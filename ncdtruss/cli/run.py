@@ -139,8 +139,7 @@ def main(args, petsc_args):
     from ..io.checkpoint import CHECKPOINT, restore
     from ..io.files import write_records
     from ..outcomes import INTERRUPTED
-    from ..driver import Run
-    from ..execute import execute
+    from ..execute import execute, make_run
 
     # under mpiexec the specimen is distributed over the processes (ncdtruss.distributed);
     # rank 0 alone writes files and prints, but for the time series' VTU pieces, which
@@ -153,7 +152,7 @@ def main(args, petsc_args):
     check_output_dir(outdir, args)
     check_options()
     observers = make_observers(cfg, args) if root else observers_for(cfg, outdir)
-    run = restore(args.restart, observers, comm=comm) if args.restart else Run(cfg, observers=observers, comm=comm)
+    run = restore(args.restart, observers, comm=comm) if args.restart else make_run(cfg, observers, comm)
     if root and not args.quiet:
         _say_series_size(cfg, run)
         _say_events(cfg, run)

@@ -158,7 +158,8 @@ class RunWriter:
         os.makedirs(self.outdir, exist_ok=True)
         remove_stale_temporaries(self.outdir)  # left by a process killed inside a write
         atomic_write(os.path.join(self.outdir, "config.toml"), self.cfg.to_toml())
-        atomic_write(os.path.join(self.outdir, "positions.csv"), positions_csv(run.specimen.positions))
+        if not hasattr(run, "write_positions"):   # (a run on strips writes it from every process)
+            atomic_write(os.path.join(self.outdir, "positions.csv"), positions_csv(run.specimen.positions))
 
     def on_increment(self, run, done: int, total: int) -> None:
         cp = self.every > 0 and done % self.every == 0 and done < total

@@ -1,0 +1,441 @@
+"""One grid specimen over MPI processes with nothing replicated: a run on strips.
+
+Each process holds its strip of :mod:`ncdtruss.strips` (owned rows and ghost rows), the
+bonds with an owned end, its part of the Verlet list and of every sum; nothing of the
+size of the specimen is held twice. The run is :class:`~ncdtruss.driver.Run` with local
+arrays: the schemes, the failure ladder and the records are the serial code, and the
+places where a run decides something ask the :class:`StripView` for the global answer
+(a maximum, a sum, "did any process change its bonds"), so every process takes the same
+branch. A bond across two strips is held, tested and updated by both processes on the
+same numbers (the ghosts' positions are the owner's, copied), so both make the same
+decision without exchanging it; counts, energies and the event log take each bond once,
+from the owner of its first particle.
+
+What is still replicated, and small: the load, L, the counters and the records (a few
+numbers per state). The event log is gathered to rank 0 when results are written.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .bonds import Bonds, VerletList, interaction_radius, pair_keys, pairs_within
+from .control import StrainControl, StressControl
+from .driver import Run, specimen_seed
+from .element import energy
+from .records import build_result
+from .state import RunState
+from .strip_dofs import build_local_dofmap
+from .strip_problem import StripProblem
+from .strip_specimen import generate_local
+from .strips import Halo, Layout, halo_rows
+from .topology import PATTERN_MARGIN, LiveTopology
+
+
+class StripView:
+    """This process's strip: the local particles (owned and ghosts), which are owned, the
+    boundary rows among them, and the reductions over the processes.
+
+    Plays the specimen for the serial code: ``n`` (local), ``positions``, ``top`` and
+    ``bottom`` (the owned particles of the top and bottom rows, in x order), ``period0``.
+    """
+
+    def __init__(self, layout: Layout, mpi, positions, cell, ax, ay, period0):
+        self.layout, self.mpi = layout, mpi
+        self.halo = Halo(layout, mpi)
+        self.n = layout.n
+        self.n_global = layout.n_global
+        self.positions = positions
+        self.cell = cell
+        self.nx, self.ny, self.ax, self.ay = layout.nx, layout.ny, ax, ay
+        self.period0 = float(period0)
+        self.bonds = None
+        self.owned_mask = layout.owned_mask()
+        self.is_bottom = cell[:, 1] == 0
+        self.is_top = cell[:, 1] == layout.ny - 1
+        self.top_all = np.flatnonzero(self.is_top)               # (prescribed under strain control)
+        self.top = np.flatnonzero(self.is_top & self.owned_mask)
+        self.bottom = np.flatnonzero(self.is_bottom & self.owned_mask)
+        self.ntop = self.nbottom = layout.nx
+        self.rank, self.size = mpi.Get_rank(), mpi.Get_size()
+        self.last = self.rank == self.size - 1
+
+    # -- reductions ------------------------------------------------------------------------
+    def allsum(self, v):
+        from mpi4py import MPI
+        return self.mpi.allreduce(v, op=MPI.SUM)
+
+    def allmax(self, v):
+        from mpi4py import MPI
+        return self.mpi.allreduce(v, op=MPI.MAX)
+
+    def allmin(self, v):
+        from mpi4py import MPI
+        return self.mpi.allreduce(v, op=MPI.MIN)
+
+    def allall(self, flag) -> bool:
+        from mpi4py import MPI
+        return bool(self.mpi.allreduce(bool(flag), op=MPI.LAND))
+
+    def anyall(self, flag) -> bool:
+        from mpi4py import MPI
+        return bool(self.mpi.allreduce(bool(flag), op=MPI.LOR))
+
+    def sum_to_last(self, v: float) -> float:
+        from mpi4py import MPI
+        out = self.mpi.reduce(v, op=MPI.SUM, root=self.size - 1)
+        return out if self.last else 0.0
+
+    def gather_to_last(self, a):
+        out = self.mpi.gather(np.asarray(a), root=self.size - 1)
+        return [np.asarray(p, np.int64) for p in out] if self.last else None
+
+    def gatherv_to_last(self, values):
+        """Concatenated values of every process on the last one (counts fixed per
+        pattern, learnt on the first call)."""
+        from mpi4py import MPI
+        values = np.ascontiguousarray(values, float)
+        counts = self.mpi.gather(len(values), root=self.size - 1)
+        if self.last:
+            out = np.empty(int(sum(counts)))
+            self.mpi.Gatherv(values, [out, counts, MPI.DOUBLE], root=self.size - 1)
+            return out
+        self.mpi.Gatherv(values, None, root=self.size - 1)
+        return None
+
+    def global_ids(self, local):
+        return np.asarray(local, np.int64) + self.layout.g0
+
+    def owned_bonds(self, bonds) -> np.ndarray:
+        """Which of the local ``bonds`` this process owns (its first particle is owned)."""
+        return self.owned_mask[bonds.i]
+
+    def with_owned_end(self, i, j) -> np.ndarray:
+        return self.owned_mask[i] | self.owned_mask[j]
+
+
+class StripVerlet(VerletList):
+    """The Verlet list of a strip: the pairs with an owned end (pairs of two ghosts are
+    another process's)."""
+
+    def __init__(self, view, radius, skin=0.2):
+        super().__init__(radius, skin)
+        self.view = view
+
+    def _build(self, x, period):
+        super()._build(x, period)
+        keep = self.view.with_owned_end(self.i, self.j)
+        self.i, self.j, self.s = self.i[keep], self.j[keep], self.s[keep]
+
+
+def local_pairs(view, x, period, radius):
+    """pairs_within on the strip, the pairs with an owned end."""
+    i, j, s, d = pairs_within(x, period, radius)
+    keep = view.with_owned_end(i, j)
+    return i[keep], j[keep], s[keep], d[keep]
+
+
+class StripTopology(LiveTopology):
+    """The live topology of a strip run: :class:`StripProblem` with the strip's DOF map."""
+
+    def __init__(self, view, control, c0, solver_cfg, comm, radius):
+        super().__init__(view, control, c0, solver_cfg, comm, radius)
+        self.view = view
+
+    def _dofmap(self, st):
+        v = self.view
+        return build_local_dofmap(v.layout, v.halo, v.mpi, st.x, st.period, st.bonds, v.is_bottom, v.is_top,
+                                  c0=self.c0, control=self.control)
+
+    def _pairs_within(self, x, period, radius):
+        return local_pairs(self.view, x, period, radius)
+
+    def _build(self, bonds, x, period, dm=None, pattern_keys=None, spare=None):
+        from .newton import NewtonSolver
+
+        if dm is None:
+            st = RunState(x=x, period=period, bonds=bonds)
+            dm = self._dofmap(st)
+        if spare is not None:
+            self.problem = StripProblem(self.view, bonds, x, period, self.control, self.c0, dm,
+                                        pattern_of=spare[0])
+            self.solver = spare[1]
+            self.solver.adopt(self.problem)
+            return
+        self.problem = StripProblem(self.view, bonds, x, period, self.control, self.c0, dm,
+                                    pattern_keys=pattern_keys)
+        self.solver = NewtonSolver(self.problem, linear=self.linear, direct_max_dofs=self.direct_max_dofs,
+                                   comm=self.comm)
+
+
+class StripStrainControl(StrainControl):
+    """Strain control on a strip: the top row's ghosts are prescribed too; the reaction
+    sums the owned top row over the processes."""
+
+    def __init__(self, view, scale, runaway_strain):
+        StressControl.__init__(self, view, scale, runaway_strain)
+        self.view = view
+        self.top = view.top_all
+        self.top_flat = 2 * view.top_all + 1
+        self.top_y0 = view.positions[view.top_all, 1].copy()
+        yb = view.allsum(float(view.positions[view.bottom, 1].sum())) / view.nbottom
+        self.y_bottom = yb
+        self.h0 = view.allsum(float(view.positions[view.top, 1].sum())) / view.ntop - yb
+
+    def force_and_sigma(self, st, problem):
+        forces, _ = problem.particle_forces(st.x, st.period)
+        force = self.view.allsum(float(forces[self.view.top, 1].sum()))
+        return force, force / st.period
+
+    def predict(self, problem, q, old_load, load):
+        if load == old_load:
+            return
+        ys = np.flatnonzero(problem.need_flat % 2 == 1)
+        q[ys] = self.y_bottom + (q[ys] - self.y_bottom) * math.exp(load - old_load)
+
+
+def strip_specimen(cfg, mpi, radius) -> StripView:
+    """This process's strip of the generated specimen of ``cfg``."""
+    s = cfg.specimen
+    halo = halo_rows(radius * (1.0 + PATTERN_MARGIN + 0.2), s.ay, s.disorder)
+    layout = Layout(s.nx, s.ny, mpi.Get_size(), mpi.Get_rank(), halo)
+    dmin = s.min_distance * min(s.ax, s.ay)
+    seed = specimen_seed(s.seed, s.index)
+    pos, cell = generate_local(layout, s.disorder, seed, s.ax, s.ay, dmin, comm=mpi)
+    return StripView(layout, mpi, pos, cell, s.ax, s.ay, s.nx * s.ax)
+
+
+class StripRun(Run):
+    """:class:`~ncdtruss.driver.Run` of one grid specimen on strips (see the module
+    docstring); ``comm``: the PETSc communicator of the processes."""
+
+    def __init__(self, cfg, observers=(), comm=None):
+        from .budget import Budget
+        from .moduli import normalization
+        from .schemes import SCHEMES
+
+        self.cfg, self.comm, self.observers = cfg, comm, list(observers)
+        mpi = comm.tompi4py()
+        self.c0, self.detach_strain, self.reattach = cfg.material.c0, cfg.material.detach_strain, cfg.scheme.reattach
+        s = cfg.specimen
+        self.radius = interaction_radius(s.connectivity, s.ax, s.ay)
+        self.specimen = sp = self.view = strip_specimen(cfg, mpi, self.radius)
+        from .bonds import check_radius
+        check_radius(self.radius, sp.period0)
+        i, j, sh, d = local_pairs(sp, sp.positions, sp.period0, self.radius * (1.0 + PATTERN_MARGIN))
+        near = pair_keys(i, j, sh, sp.n)
+        keep = d <= self.radius
+        self.initial_bonds = Bonds(i[keep], j[keep], sh[keep], d[keep].copy())
+        self.verlet = StripVerlet(sp, self.radius)
+        self.h0 = self.height(sp.positions)
+        self.vfe = normalization(s.connectivity, s.ax, s.ay, self.c0)
+        scale = self.vfe if cfg.load.stress_units == "normalized" else 1.0
+        ctl = StripStrainControl if cfg.load.control == "strain" else StressControl
+        self.control = ctl(sp, scale, cfg.solver.runaway_strain)
+        self.advance, self.relax = SCHEMES[cfg.scheme.name]
+        self.topology = StripTopology(sp, cfg.load.control, self.c0, cfg.solver, comm, self.radius)
+        self.topology.first_pattern = (self.initial_bonds, near)
+        b = self.initial_bonds
+        self.max_move = 0.05 * sp.allmin(float(b.d0.min()) if len(b) else math.inf)
+        if not math.isfinite(self.max_move):
+            self.max_move = 0.05 * min(sp.ax, sp.ay)
+        self.state = RunState.initial(sp, self.initial_bonds)
+        self.budget = Budget(cfg.scheme)
+        self._order = np.zeros(len(self.initial_bonds), np.int64)   # (bonds_updated)
+        self._updates = 1
+
+    # -- what the serial code asks of a run ----------------------------------------------
+    def height(self, x) -> float:
+        v = self.view
+        top = v.allsum(float(np.asarray(x)[v.top, 1].sum()))
+        bottom = v.allsum(float(np.asarray(x)[v.bottom, 1].sum()))
+        return top / v.ntop - bottom / v.nbottom
+
+    def allmax(self, value):
+        return self.view.allmax(value)
+
+    def anyall(self, flag) -> bool:
+        return self.view.anyall(flag)
+
+    def search(self, x, period, radius):
+        return local_pairs(self.view, x, period, radius)
+
+    def count_bonds(self, bonds) -> int:
+        return int(self.view.allsum(int(self.view.owned_bonds(bonds).sum())))
+
+    def detached_energy(self, up) -> float:
+        own = self.view.owned_bonds(up.detached)
+        e = energy(up.detached_length[own], up.detached.d0[own], self.c0)
+        return float(self.view.allsum(float(e.sum())))
+
+    def bonds_updated(self, up):
+        """Keep, for every local bond, the update that attached it (0: an initial bond):
+        the serial bond order is (that update, pair key), so the log of each update can be
+        put back in the serial order when the processes' logs are merged."""
+        self._det_order = self._order[~up.kept]
+        self._order = np.concatenate([self._order[up.kept], np.full(len(up.attached), self._updates, np.int64)])
+        self._updates += 1
+
+    def loggable(self, kind, bonds, values):
+        """The bonds of an update this process logs (its own, in global ids), their
+        ``values`` and the columns that order the merged log: the update, and each bond's
+        place in the serial bond order (the update that attached it)."""
+        own = self.view.owned_bonds(bonds)
+        b = bonds.take(own)
+        order = self._det_order[own] if kind == 0 else np.full(len(b), self._updates - 1, np.int64)
+        gb = Bonds(self.view.global_ids(b.i), self.view.global_ids(b.j), b.shift, b.d0, b.born)
+        return gb, values[own], (np.full(len(b), self._updates - 1, np.int64), order)
+
+    def _moduli(self, st):
+        st.moduli = strip_moduli(self, self.topology.get(st) if self.control.name == "stress" else None)
+
+    def run(self, first=None, started=False):
+        """:meth:`Run.run`, then the result with every process's events (collective: every
+        process calls it; the partial results written on the way hold rank 0's)."""
+        self.write_positions()
+        res = super().run(first, started)
+        self._at_end = True
+        try:
+            return self.result(res.summary["wall_time_s"])
+        finally:
+            self._at_end = False
+
+    def write_positions(self):
+        """positions.csv of the initial specimen, written by the processes in turn (each its
+        owned rows; no process holds the whole specimen)."""
+        import os
+
+        outdir = getattr(self, "outdir", None)
+        if outdir is None:
+            return
+        v = self.view
+        path = os.path.join(outdir, "positions.csv")
+        tmp = path + ".strips.tmp"
+        if v.rank > 0:
+            v.mpi.recv(source=v.rank - 1, tag=91)
+        else:
+            os.makedirs(outdir, exist_ok=True)
+        with open(tmp, "w" if v.rank == 0 else "a") as fh:
+            np.savetxt(fh, v.positions[v.owned_mask], delimiter=",", header="x,y" if v.rank == 0 else "",
+                       comments="", fmt="%.17g")
+        if v.rank < v.size - 1:
+            v.mpi.send(True, dest=v.rank + 1, tag=91)
+        else:
+            os.replace(tmp, path)
+        v.mpi.Barrier()
+
+    def direction_stats(self, events, records) -> dict:
+        """:func:`~ncdtruss.records.direction_stats` over the processes (collective at the
+        end of a run only; None on the way)."""
+        from .records import EVENT_KINDS
+
+        if not getattr(self, "_at_end", False):
+            return {"horizontal_bond_fraction": None, **{f"{k}ed_horizontal_fraction": None for k in EVENT_KINDS},
+                    "first_detachment_sigma22": None}
+        v, b = self.view, self.initial_bonds
+        x0 = v.positions
+        r = x0[b.j] - x0[b.i]
+        r[:, 0] += b.shift * v.period0
+        own = v.owned_bonds(b)
+        hor = np.abs(r[:, 0]) > np.abs(r[:, 1])
+        nb, nh = v.allsum(int(own.sum())), v.allsum(int((hor & own).sum()))
+        out = {"horizontal_bond_fraction": nh / nb if nb else None}
+        # the events' fractions from the initial geometry: each process its own events
+        for kind, log in ((0, "detached"), (1, "attached")):
+            m, h = 0, 0
+            for e in self._own_events:
+                if not len(e[2]) or e[2][0] != kind:
+                    continue
+                i, j, s = v.layout.local_of(e[3]), v.layout.local_of(e[4]), e[5]
+                rr = x0[j] - x0[i]
+                rr[:, 0] += s * v.period0
+                m += len(i)
+                h += int((np.abs(rr[:, 0]) > np.abs(rr[:, 1])).sum())
+            m, h = v.allsum(m), v.allsum(h)
+            out[f"{log}_horizontal_fraction"] = h / m if m else None
+        det = records["detachments"] if len(records["state"]) else np.zeros(0)
+        first = np.flatnonzero(det > 0)
+        out["first_detachment_sigma22"] = float(records["sigma22"][first[0] - 1]) if len(first) else None
+        return out
+
+    def result(self, wall: float = 0.0):
+        """The run's result; at the end of the run (collective) with every process's events
+        on rank 0, in each update's (kind, pair) order, and the specimen's sums."""
+        st = self.state
+        at_end = getattr(self, "_at_end", False)
+        saved = self._own_events = st.events
+        if at_end:
+            parts = self.view.mpi.gather(st.events, root=0)
+            if self.view.rank == 0:
+                st.events = _merge_events(parts)
+        try:
+            res = build_result(self, st, wall)
+        finally:
+            st.events = saved
+        s = res.summary
+        s["particles"] = self.view.n_global
+        s["distribution"] = "strips"
+        s["final_bonds"] = int(st.records[-1]["bonds"]) if st.records else None
+        if at_end:
+            v, d0 = self.view, self.initial_bonds.d0
+            lo = v.allmin(float(d0.min()) if len(d0) else math.inf)
+            hi = v.allmax(float(d0.max()) if len(d0) else -math.inf)
+            s["min_rest_length"] = lo if math.isfinite(lo) else None
+            s["stiffness_contrast"] = hi / lo if math.isfinite(lo) else None
+            s["final_bonds"] = self.count_bonds(st.bonds)
+        return res
+
+
+def _merge_events(parts):
+    """Every process's event log as one, in the serial order: by update, then detachments
+    before attachments, each in the serial bond order (the update that attached the bond,
+    then the pair)."""
+    rows = [e for p in parts for e in p if len(e[0])]
+    if not rows:
+        return []
+    cols = [np.concatenate([e[k] for e in rows]) for k in range(11)]
+    _, _, kind, i, j, s = cols[:6]
+    update, order = cols[9], cols[10]
+    key = np.lexsort((s, j, i, order, kind, update))
+    return [tuple(c[key] for c in cols[:9])]
+
+
+def strip_moduli(run, topology=None):
+    """E22 and ν at t = 0 on a strip (:func:`~ncdtruss.moduli.initial_moduli`'s answer)."""
+    v = run.view
+    own = topology is None
+    if own:
+        topo = StripTopology(v, "stress", run.c0, run.cfg.solver, run.comm, None)
+        topo._build(run.initial_bonds, v.positions, v.period0)
+        topology = (topo.problem, topo.solver)
+    problem, newton = topology
+    try:
+        if problem.ndof == 0 or not problem.top_loaded:
+            return math.nan, math.nan
+        q = problem.pack(v.positions, v.period0)
+        rhs = np.zeros(problem.hi - problem.lo)
+        rhs[problem._lty] = v.period0 / problem.ntop
+        dq = newton.linear_solve(problem.jacobian_values(q, 0.0), rhs, newton_ksp=newton.kind == "gamg")
+        ok = v.allall(dq is not None)
+        if not ok:
+            return math.nan, math.nan
+        ty = problem.gl[v.top, 1]
+        top_dy = v.allsum(float(dq[ty[ty >= 0]].sum())) / v.ntop
+        dL = float(dq[-1]) if problem.dm.ldof >= 0 else 0.0
+        h0 = run.h0
+        return float(h0 / top_dy), float(-(dL / v.period0) / (top_dy / h0))
+    finally:
+        if own:
+            newton.destroy()
+
+
+def strip_run_possible(cfg, restart=False) -> str:
+    """Why a run under MPI cannot go on strips (the replicated path is taken then), or ''."""
+    if cfg.specimen.network or cfg.specimen.positions:
+        return "the specimen is read from a file"
+    if cfg.output.write:
+        return "a time series is written"
+    if cfg.output.checkpoint_every or restart:
+        return "the run is checkpointed"
+    return ""
