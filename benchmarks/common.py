@@ -176,6 +176,7 @@ def child(prefix, argv):
     PETSc = petsc(popts)
     from ncdtruss.config import load
     from ncdtruss.driver import Run
+    from ncdtruss.execute import make_run
 
     marks = {}
 
@@ -190,8 +191,11 @@ def child(prefix, argv):
 
     world = PETSc.COMM_WORLD
     mark("init", None)
-    cfg = load(None, [own[i + 1] for i, a in enumerate(own) if a == "--set"])
-    run = Run(cfg, observers=[Marks()], comm=world if world.getSize() > 1 else None)
+    cfg = load(None, [own[i + 1] for i, a in enumerate(own) if a == "--set"]).validate()
+    comm = world if world.getSize() > 1 else None
+    # under MPI the run on strips, as ncdtruss run takes it (NCD_REPLICATED=1: the replicated run)
+    replicated = os.environ.get("NCD_REPLICATED") == "1"
+    run = (Run if replicated else make_run)(cfg, observers=[Marks()], comm=comm)
     summary = run.run().summary
     mark("end", run)
     with open(f"{prefix}.{world.getRank():04d}.json", "w") as fh:

@@ -216,6 +216,7 @@ class StripRun(Run):
         from .schemes import SCHEMES
 
         self.cfg, self.comm, self.observers = cfg, comm, list(observers)
+        self.outdir = None          # (where write_positions writes; the command line sets it)
         mpi = comm.tompi4py()
         self.c0, self.detach_strain, self.reattach = cfg.material.c0, cfg.material.detach_strain, cfg.scheme.reattach
         s = cfg.specimen
@@ -306,7 +307,7 @@ class StripRun(Run):
         owned rows; no process holds the whole specimen)."""
         import os
 
-        outdir = getattr(self, "outdir", None)
+        outdir = self.outdir
         if outdir is None:
             return
         v = self.view

@@ -74,6 +74,9 @@ def test_two_ranks_give_the_serial_records(tmp_path, case):
     sa, sb = read_summary(str(tmp_path / "serial")), read_summary(str(tmp_path / "mpi"))
     assert sa["processes"] == 1 and sb["processes"] == 2
     assert sb["distribution"] == "strips"     # (nothing replicated: ncdtruss.strip_run)
+    # the processes wrote the initial positions in turn: the serial file
+    with open(tmp_path / "serial" / "positions.csv") as fa, open(tmp_path / "mpi" / "positions.csv") as fb:
+        assert fa.read() == fb.read()
     assert sa["detachments"] == sb["detachments"] > 0 and sa["outcome"] == sb["outcome"]
 
 

@@ -152,7 +152,7 @@ def main(args, petsc_args):
     check_output_dir(outdir, args)
     check_options()
     observers = make_observers(cfg, args) if root else observers_for(cfg, outdir)
-    run = restore(args.restart, observers, comm=comm) if args.restart else make_run(cfg, observers, comm)
+    run = restore(args.restart, observers, comm=comm) if args.restart else make_run(cfg, observers, comm, outdir=outdir)
     if root and not args.quiet:
         _say_series_size(cfg, run)
         _say_events(cfg, run)
