@@ -127,6 +127,12 @@ class Pattern:
             coef[on] *= s[on] ** power
         return take, coef
 
+    def drop_element_map(self):
+        """Free the map of element entries (``valid``, ``edof``) once the component map
+        (:meth:`component_map`) is made: a problem assembles from that and ``slot``
+        alone (228 + 71 B per particle at paper density)."""
+        self.valid = self.edof = None
+
     def assemble_components(self, k, take, coef, extra_values=None, diag_shift=0.0) -> np.ndarray:
         """CSR values from the stiffness components ``k`` (b, 3) of the bonds and a
         :meth:`component_map`: the same numbers as :meth:`values` of their tangents."""

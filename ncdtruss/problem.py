@@ -203,6 +203,7 @@ class TrussProblem(FullVectors):
                 need.append([dm.ldof])
             self.needed = np.unique(np.concatenate(need)).astype(np.int64)
         self._take, self._coef = self.pattern.component_map(local_shift)
+        self.pattern.drop_element_map()
 
     def strip(self):
         """Free the per-bond arrays of a problem kept only for its pattern (a spare that

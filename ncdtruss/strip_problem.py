@@ -196,6 +196,8 @@ class StripProblem(_StripSums):
         main = full.restrict(self.own_lo_loc, self.own_hi_loc)
         self._main = main
         self._take, self._coef = main.component_map(ps)
+        main.drop_element_map()
+        del full
         # L's row: this process's own seam pairs
         seam = np.flatnonzero((ps != 0) & v.owned_mask[pi]) if self.lloc >= 0 else np.zeros(0, np.int64)
         self._lseam = seam
@@ -204,6 +206,7 @@ class StripProblem(_StripSums):
             lrow = lp.restrict(self.lloc, self.lloc + 1)
             self._lrow = lrow
             self._ltake, self._lcoef = lrow.component_map(ps[seam])
+            lrow.drop_element_map()
             lcols = self._global_cols(lrow.cols)
         else:
             self._lrow, lcols = None, np.zeros(0, np.int64)
