@@ -77,7 +77,30 @@ class FullVectors:
         return bool(np.isfinite(a).all())
 
 
-class TrussProblem(FullVectors):
+class BondRows:
+    """What the problems of all processes share: the prescribed coordinates and the state
+    of the bonds this process computes (``lbi``, ``lbj``, ``lbs``, ``lbd0``)."""
+
+    def set_prescribed(self, flat_index, values):
+        """Set fixed coordinates (``x.ravel()[flat_index]``, e.g. the top row's y under strain control)."""
+        self.base_x.reshape(-1)[flat_index] = values
+
+    def _local_bond_state(self, x, period):
+        _, d, n = geometry(x, period, self.lbi, self.lbj, self.lbs)
+        return d, n, axial_force(d, self.lbd0, self.c0)
+
+    def _bond_forces_on_particles(self, x, period):
+        """((n, 2) forces of the active bonds on the particles, the bonds' (b, 5) element forces)."""
+        _, d, n = geometry(x, period, self.bi, self.bj, self.bs)
+        fe = element_forces(n, axial_force(d, self.bd0, self.c0), self.bs)
+        npart = self.specimen.n
+        ends = np.concatenate([self.bi, self.bj])
+        fx = np.bincount(ends, weights=np.concatenate([fe[:, 0], fe[:, 2]]), minlength=npart)
+        fy = np.bincount(ends, weights=np.concatenate([fe[:, 1], fe[:, 3]]), minlength=npart)
+        return np.column_stack([fx, fy]), fe
+
+
+class TrussProblem(FullVectors, BondRows):
     """Residual, Jacobian and energy of one bond set.
 
     specimen  : :class:`~ncdtruss.specimen.Specimen` (the boundary rows)
@@ -270,15 +293,7 @@ class TrussProblem(FullVectors):
         period = float(qn[-1]) if self.dm.ldof >= 0 else self.base_period
         return x, period
 
-    def set_prescribed(self, flat_index, values):
-        """Set fixed coordinates (``x.ravel()[flat_index]``, e.g. the top row's y under strain control)."""
-        self.base_x.reshape(-1)[flat_index] = values
-
     # -- the rows of this process --------------------------------------------------
-    def _local_bond_state(self, x, period):
-        _, d, n = geometry(x, period, self.lbi, self.lbj, self.lbs)
-        return d, n, axial_force(d, self.lbd0, self.c0)
-
     def residual_rows(self, x, period, sigma) -> np.ndarray:
         """R on the rows [lo, hi) at positions x (n, 2), period L and load σ (c0/ax)."""
         with event("kernels"):
@@ -356,10 +371,5 @@ class TrussProblem(FullVectors):
 
     def particle_forces(self, x, period):
         """Internal forces on every particle (n, 2) (c0) and ∂U/∂L, for the active bonds."""
-        _, d, n = geometry(x, period, self.bi, self.bj, self.bs)
-        fe = element_forces(n, axial_force(d, self.bd0, self.c0), self.bs)
-        npart = self.specimen.n
-        ends = np.concatenate([self.bi, self.bj])
-        fx = np.bincount(ends, weights=np.concatenate([fe[:, 0], fe[:, 2]]), minlength=npart)
-        fy = np.bincount(ends, weights=np.concatenate([fe[:, 1], fe[:, 3]]), minlength=npart)
-        return np.column_stack([fx, fy]), float(fe[:, 4].sum())
+        forces, fe = self._bond_forces_on_particles(x, period)
+        return forces, float(fe[:, 4].sum())

@@ -40,34 +40,32 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .dofs import components, rigid
+from .dofs import DofMap, components, rigid
 from .element import geometry
 from .errors import InputError
 
 
 @dataclass
-class LocalDofMap:
-    """The serial :class:`~ncdtruss.dofs.DofMap` seen from one strip.
+class LocalDofMap(DofMap):
+    """The serial :class:`~ncdtruss.dofs.DofMap` seen from one strip: the same fields on the
+    local particles, with
 
     gdof : (n_local, 2) int64, global free-DOF number of each local coordinate or −1
     ldof : global number of the period unknown or −1 (the same on every process)
     ndof : number of unknowns of the whole problem
     free_flat : local flat indices (into ``x.ravel()``) of the owned free coordinates,
                 in DOF order (their numbers are lo, lo + 1, ...)
-    active : (n_local,) bool; active_bonds : (len(local bonds),) bool
     lo, hi : the global DOF numbers [lo, hi) this process owns (L on the last process)
-    n_rattlers : number of inactive particles of the whole specimen
+    rattlers : number of inactive particles of the whole specimen (``n_rattlers``)
     """
 
-    gdof: np.ndarray
-    ldof: int
-    ndof: int
-    free_flat: np.ndarray
-    active: np.ndarray
-    active_bonds: np.ndarray
-    lo: int
-    hi: int
-    n_rattlers: int
+    lo: int = 0
+    hi: int = 0
+    rattlers: int = 0
+
+    @property
+    def n_rattlers(self) -> int:
+        return int(self.rattlers)
 
 
 class _Collectives:

@@ -23,8 +23,8 @@ import numpy as np
 from ._petsc import event
 from .assembly import Pattern, index_dtype
 from .bonds import decode_keys, pair_keys
-from .element import axial_force, element_forces, energy, geometry, stiffness_components
-from .problem import newton_tolerances
+from .element import element_forces, energy, geometry, stiffness_components
+from .problem import BondRows, newton_tolerances
 
 
 class _Rows:
@@ -75,16 +75,11 @@ class _StripSums:
 
     def particle_forces(self, x, period):
         """Forces on the local particles (complete for the owned ones) and ∂U/∂L (summed)."""
-        _, d, n = geometry(x, period, self.bi, self.bj, self.bs)
-        fe = element_forces(n, axial_force(d, self.bd0, self.c0), self.bs)
-        npart = self.view.n
-        ends = np.concatenate([self.bi, self.bj])
-        fx = np.bincount(ends, weights=np.concatenate([fe[:, 0], fe[:, 2]]), minlength=npart)
-        fy = np.bincount(ends, weights=np.concatenate([fe[:, 1], fe[:, 3]]), minlength=npart)
-        return np.column_stack([fx, fy]), self.view.allsum(float(fe[self._own_seam, 4].sum()))
+        forces, fe = self._bond_forces_on_particles(x, period)
+        return forces, self.view.allsum(float(fe[self._own_seam, 4].sum()))
 
 
-class StripProblem(_StripSums):
+class StripProblem(_StripSums, BondRows):
     """Residual, Jacobian and energy of one bond set on a strip; see the module docstring.
 
     view  : the :class:`~ncdtruss.strip_run.StripView` of this process
@@ -101,6 +96,8 @@ class StripProblem(_StripSums):
         self.control, self.c0, self.dm = control, float(c0), dm
         ab = dm.active_bonds
         self.bi, self.bj, self.bs, self.bd0 = bonds.i[ab], bonds.j[ab], bonds.shift[ab], bonds.d0[ab]
+        # (every local bond is computed here: BondRows's arrays are these)
+        self.lbi, self.lbj, self.lbs, self.lbd0 = self.bi, self.bj, self.bs, self.bd0
         self.keys = pair_keys(self.bi, self.bj, self.bs, view.n)
         self.base_x = np.array(x, float)
         self.base_period = float(period)
@@ -263,7 +260,8 @@ class StripProblem(_StripSums):
         return self.view.allall(same)
 
     def strip(self):
-        for name in ("bi", "bj", "bs", "bd0", "edof", "_fvalid", "_fdofs", "_pattern_rows", "base_x"):
+        for name in ("bi", "bj", "bs", "bd0", "lbi", "lbj", "lbs", "lbd0", "edof", "_fvalid", "_fdofs",
+                     "_pattern_rows", "base_x"):
             setattr(self, name, None)
 
     # -- vectors ---------------------------------------------------------------------------
@@ -293,17 +291,10 @@ class StripProblem(_StripSums):
         """A residual-like vector is the owned rows already."""
         return r
 
-    def set_prescribed(self, flat_index, values):
-        self.base_x.reshape(-1)[flat_index] = values
-
     # -- the rows of this process ------------------------------------------------------------
-    def _bond_state(self, x, period):
-        _, d, n = geometry(x, period, self.bi, self.bj, self.bs)
-        return d, n, axial_force(d, self.bd0, self.c0)
-
     def residual_rows(self, x, period, sigma) -> np.ndarray:
         with event("kernels"):
-            d, n, f = self._bond_state(x, period)
+            d, n, f = self._local_bond_state(x, period)
             fe = element_forces(n, f, self.bs)
             R = np.bincount(self._fdofs, weights=fe.reshape(-1)[self._fvalid],
                             minlength=self.own_hi_loc - self.own_lo_loc)
@@ -316,7 +307,7 @@ class StripProblem(_StripSums):
         return R
 
     def _components(self, x, period):
-        d, n, f = self._bond_state(x, period)
+        d, n, f = self._local_bond_state(x, period)
         k = np.column_stack(stiffness_components(n[:, 0], n[:, 1], d, self.bd0, f, self.c0))
         if self._pattern_rows is not None:
             kp = np.zeros((len(self._pattern_keys), 3))
