@@ -43,16 +43,18 @@ class Budget:
     """The run's budget of events (``scheme.max_events``) and wall seconds
     (``scheme.max_seconds``); :meth:`check` ends the run with the outcome ``budget``."""
 
-    def __init__(self, scheme_cfg):
+    def __init__(self, scheme_cfg, agree=None):
         self.max_events = int(scheme_cfg.max_events)
         self.max_seconds = float(scheme_cfg.max_seconds)
         self.t0 = time.perf_counter()
+        # (on strips: the largest elapsed time over the processes, so that all stop together)
+        self.agree = agree if agree is not None else (lambda v: v)
 
     def check(self, st):
         events = st.detachments + st.attachments
         if self.max_events and events > self.max_events:
             raise RunEnded(BUDGET, f"{events} events passed scheme.max_events = {self.max_events} at load "
                                    f"{st.load:.6g}; the records up to here are kept")
-        if self.max_seconds and time.perf_counter() - self.t0 > self.max_seconds:
+        if self.max_seconds and self.agree(time.perf_counter() - self.t0) > self.max_seconds:
             raise RunEnded(BUDGET, f"{self.max_seconds:g} s passed (scheme.max_seconds) at load {st.load:.6g}, "
                                    f"after {events} events; the records up to here are kept")

@@ -120,6 +120,10 @@ class Run:
     def count_bonds(self, bonds) -> int:
         return len(bonds)
 
+    def first_particle(self, particles) -> int:
+        """The first of ``particles`` (local indices) as a particle id, −1 if none."""
+        return int(particles[0]) if len(particles) else -1
+
     def detached_energy(self, up) -> float:
         return up.detached_energy
 

@@ -427,6 +427,7 @@ class NewtonSolver(KspSetup):
                 failed = ksp.getConvergedReason() < 0
             except PETSc.Error:  # zero pivot and the like
                 failed = True
+            failed = self.problem.any_true(failed)     # (every process takes the same branch)
             if failed and attempt == 0 and ksp.getType() != "preonly":
                 self._fall_back(ksp)
                 continue

@@ -76,6 +76,11 @@ class FullVectors:
     def all_finite(a) -> bool:
         return bool(np.isfinite(a).all())
 
+    def any_true(self, flag) -> bool:
+        """``flag`` on any process."""
+        part = getattr(self, "partition", None)
+        return bool(flag) if part is None else part.allsum(int(bool(flag))) > 0
+
 
 class BondRows:
     """What the problems of all processes share: the prescribed coordinates and the state

@@ -51,11 +51,11 @@ def no_load_path(run, st, problem, load):
     load: at the start that is a mechanism; once loaded, the specimen has come apart (the
     dead load accelerates it away), so the flow does not stop: runaway."""
     top = run.specimen.top
-    lost = top[~problem.dm.active[top]]
+    lost = run.first_particle(top[~problem.dm.active[top]])   # (on strips: over the processes)
     if not st.records:
-        raise RunEnded(MECHANISM, f"top-row particle {lost[0]} has no load path to the bottom (load {load:.6g})")
+        raise RunEnded(MECHANISM, f"top-row particle {lost} has no load path to the bottom (load {load:.6g})")
     raise RunEnded(RUNAWAY, f"separation at sigma22 = {run.control.sigma(load):.6g}: top-row particle "
-                            f"{lost[0]} lost its load path to the bottom")
+                            f"{lost} lost its load path to the bottom")
 
 
 def nonfinite_where(st) -> str:

@@ -52,6 +52,9 @@ class _StripSums:
     def all_finite(self, a) -> bool:
         return self.view.allall(bool(np.isfinite(a).all()))
 
+    def any_true(self, flag) -> bool:
+        return self.view.anyall(flag)
+
     @property
     def centre(self):
         """The specimen's mean position (the rotation mode's centre, the same on every process)."""

@@ -25,12 +25,18 @@ from .control import StrainControl, StressControl
 from .driver import Run, specimen_seed
 from .element import energy
 from .records import build_result
-from .state import RunState
+from .outcomes import SOLVER_FAILURE
+from .state import RunEnded, RunState
 from .strip_dofs import build_local_dofmap
 from .strip_problem import StripProblem
 from .strip_specimen import generate_local
 from .strips import Halo, Layout, halo_rows
 from .topology import PATTERN_MARGIN, LiveTopology
+
+
+# the largest radius any search of a run uses, over R: the Verlet list's R + 0.2 R skin and
+# the pattern's 1.02 R margin (the halo holds it with slack: strips.halo_rows)
+REACH = 1.0 + PATTERN_MARGIN + 0.2
 
 
 class StripView:
@@ -67,8 +73,11 @@ class StripView:
         return self.mpi.allreduce(v, op=MPI.SUM)
 
     def allmax(self, v):
+        """The largest value over the processes; NaN if any process has NaN (mpi4py's MAX
+        of Python numbers would drop it, depending on the order)."""
         from mpi4py import MPI
-        return self.mpi.allreduce(v, op=MPI.MAX)
+        nan = self.mpi.allreduce(bool(v != v), op=MPI.LOR)
+        return math.nan if nan else self.mpi.allreduce(v, op=MPI.MAX)
 
     def allmin(self, v):
         from mpi4py import MPI
@@ -151,8 +160,8 @@ class StripTopology(LiveTopology):
     def _pairs_within(self, x, period, radius):
         return local_pairs(self.view, x, period, radius)
 
-    def _build(self, bonds, x, period, dm=None, pattern_keys=None, spare=None):
-        from .newton import NewtonSolver
+    def _build(self, bonds, x, period, dm=None, pattern_keys=None, spare=None, prefix=None):
+        from .newton import PREFIX, NewtonSolver
 
         if dm is None:
             st = RunState(x=x, period=period, bonds=bonds)
@@ -165,8 +174,8 @@ class StripTopology(LiveTopology):
             return
         self.problem = StripProblem(self.view, bonds, x, period, self.control, self.c0, dm,
                                     pattern_keys=pattern_keys)
-        self.solver = NewtonSolver(self.problem, linear=self.linear, direct_max_dofs=self.direct_max_dofs,
-                                   comm=self.comm)
+        self.solver = NewtonSolver(self.problem, prefix or PREFIX, linear=self.linear,
+                                   direct_max_dofs=self.direct_max_dofs, comm=self.comm)
 
 
 class StripStrainControl(StrainControl):
@@ -198,7 +207,7 @@ class StripStrainControl(StrainControl):
 def strip_specimen(cfg, mpi, radius) -> StripView:
     """This process's strip of the generated specimen of ``cfg``."""
     s = cfg.specimen
-    halo = halo_rows(radius * (1.0 + PATTERN_MARGIN + 0.2), s.ay, s.disorder)
+    halo = halo_rows(radius * REACH, s.ay, s.disorder)
     layout = Layout(s.nx, s.ny, mpi.Get_size(), mpi.Get_rank(), halo)
     dmin = s.min_distance * min(s.ax, s.ay)
     seed = specimen_seed(s.seed, s.index)
@@ -242,7 +251,7 @@ class StripRun(Run):
         if not math.isfinite(self.max_move):
             self.max_move = 0.05 * min(sp.ax, sp.ay)
         self.state = RunState.initial(sp, self.initial_bonds)
-        self.budget = Budget(cfg.scheme)
+        self.budget = Budget(cfg.scheme, agree=sp.allmax)
         self._order = np.zeros(len(self.initial_bonds), np.int64)   # (bonds_updated)
         self._updates = 1
 
@@ -262,6 +271,30 @@ class StripRun(Run):
     def search(self, x, period, radius):
         return local_pairs(self.view, x, period, radius)
 
+    def check_reach(self, x):
+        """The outermost ghost rows must stay farther than the largest search radius
+        (1.22 R) from every owned particle: else a pair could join an owned particle to one
+        no process sees as its ghost. Collective; ends the run on every process."""
+        v, lay = self.view, self.view.layout
+        y = np.asarray(x)[:, 1]
+        own = y[v.owned_mask]
+        reach, ok = REACH * self.radius, True
+        if len(own) and lay.local_rows[1] < lay.ny:     # rows beyond the ghosts above
+            ok &= float(y[lay.n - lay.nx:].min()) - float(own.max()) > reach
+        if len(own) and lay.local_rows[0] > 0:         # and below
+            ok &= float(own.min()) - float(y[:lay.nx].max()) > reach
+        if not v.allall(ok):
+            raise RunEnded(SOLVER_FAILURE, f"at load {self.state.load:.6g} particles came within {REACH} R of "
+                                           f"the last of the {lay.halo} ghost rows a process holds (the "
+                                           "specimen is compacted far beyond the strips' reach); run it "
+                                           "on fewer processes, or serially")
+
+    def first_particle(self, particles) -> int:
+        v = self.view
+        mine = int(v.global_ids(particles).min()) if len(particles) else v.n_global
+        first = v.allmin(mine)
+        return int(first) if first < v.n_global else -1
+
     def count_bonds(self, bonds) -> int:
         return int(self.view.allsum(int(self.view.owned_bonds(bonds).sum())))
 
@@ -273,7 +306,9 @@ class StripRun(Run):
     def bonds_updated(self, up):
         """Keep, for every local bond, the update that attached it (0: an initial bond):
         the serial bond order is (that update, pair key), so the log of each update can be
-        put back in the serial order when the processes' logs are merged."""
+        put back in the serial order when the processes' logs are merged. And check, on
+        every process at once, that the strips still hold every pair within reach."""
+        self.check_reach(self.state.x)
         self._det_order = self._order[~up.kept]
         self._order = np.concatenate([self._order[up.kept], np.full(len(up.attached), self._updates, np.int64)])
         self._updates += 1
@@ -408,7 +443,9 @@ def strip_moduli(run, topology=None):
     own = topology is None
     if own:
         topo = StripTopology(v, "stress", run.c0, run.cfg.solver, run.comm, None)
-        topo._build(run.initial_bonds, v.positions, v.period0)
+        from .newton import PREFIX
+
+        topo._build(run.initial_bonds, v.positions, v.period0, prefix=PREFIX + "moduli_")
         topology = (topo.problem, topo.solver)
     problem, newton = topology
     try:

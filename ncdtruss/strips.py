@@ -26,7 +26,7 @@ def halo_rows(radius: float, ay: float, disorder: float, slack: float = 0.3) -> 
     """Rows of ghosts a strip needs: pairs within ``radius`` (R with the search's skin
     and margin) can join particles this many rows apart, with the cells' disorder and a
     ``slack`` of the radius for the motion under load (a compression of 30 % would still
-    find its pairs; :meth:`Halo.check_reach` fails loudly past it)."""
+    find its pairs; ``StripRun.check_reach`` ends the run past it)."""
     return int(math.ceil((radius * (1.0 + slack)) / ay + disorder)) + 1
 
 

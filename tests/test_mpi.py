@@ -164,6 +164,33 @@ assert np.array_equal(np.sort(keys), np.sort(ref.keys(n)))
 res = run.run()
 if world.getRank() == 0:
     print("OK", res.summary["outcome"], res.summary["distribution"], res.summary["particles"])
+
+# a decision that only one process can see is taken by all: a top-row particle out of the
+# solve (the top row is the last process's) ends the run everywhere, named by its global id
+from ncdtruss.stages import no_load_path
+from ncdtruss.state import RunEnded
+
+problem, _ = run.topology.get(run.state)
+lost = -1
+if len(v.top):
+    problem.dm.active[v.top[3]] = False
+    lost = int(v.global_ids(v.top[3:4])[0])
+lost = mpi.allreduce(lost, op=__import__("mpi4py").MPI.MAX)
+reasons = []
+for check in (lambda: no_load_path(run, run.state, problem, 0.001),
+              lambda: run.check_reach(np.where(np.arange(v.n)[:, None] >= v.n - v.nx, run.state.x - [0, 3.0],
+                                               run.state.x) if lay.local_rows[1] < lay.ny else run.state.x)):
+    try:
+        check()
+        reasons.append("none")
+    except RunEnded as e:
+        reasons.append(e.reason)
+got = mpi.gather(reasons, root=0)
+if world.getRank() == 0:
+    assert got[0] == got[1], got
+    assert f"top-row particle {lost} lost its load path" in got[0][0], got
+    assert "ghost rows" in got[0][1], got
+    print("OK decisions")
 """
 
 
@@ -175,4 +202,4 @@ def test_a_run_on_strips_holds_only_its_strip(tmp_path):
     p = subprocess.run(["mpiexec", "-n", "2", sys.executable, str(script)], capture_output=True, text=True,
                        env=ENV, timeout=600, cwd=str(tmp_path))
     assert p.returncode == 0, p.stderr[-2000:]
-    assert "OK completed strips 600" in p.stdout
+    assert "OK completed strips 600" in p.stdout and "OK decisions" in p.stdout
