@@ -120,6 +120,15 @@ class Run:
     def count_bonds(self, bonds) -> int:
         return len(bonds)
 
+    @property
+    def bond_count(self) -> int:
+        """Initial bonds of the whole specimen (what the estimates before a run count)."""
+        return len(self.initial_bonds)
+
+    @property
+    def particle_count(self) -> int:
+        return self.specimen.n
+
     def first_particle(self, particles) -> int:
         """The first of ``particles`` (local indices) as a particle id, −1 if none."""
         return int(particles[0]) if len(particles) else -1

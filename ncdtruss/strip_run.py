@@ -253,6 +253,7 @@ class StripRun(Run):
         self.state = RunState.initial(sp, self.initial_bonds)
         self.budget = Budget(cfg.scheme, agree=sp.allmax)
         self._order = np.zeros(len(self.initial_bonds), np.int64)   # (bonds_updated)
+        self._bond_count = self.count_bonds(self.initial_bonds)
         self._updates = 1
 
     # -- what the serial code asks of a run ----------------------------------------------
@@ -288,6 +289,14 @@ class StripRun(Run):
                                            f"the last of the {lay.halo} ghost rows a process holds (the "
                                            "specimen is compacted far beyond the strips' reach); run it "
                                            "on fewer processes, or serially")
+
+    @property
+    def bond_count(self) -> int:
+        return self._bond_count
+
+    @property
+    def particle_count(self) -> int:
+        return self.view.n_global
 
     def first_particle(self, particles) -> int:
         v = self.view

@@ -184,7 +184,7 @@ def _events(cfg, run) -> int:
     from ..budget import estimate_events
 
     # the initial modulus of the infinite lambda = 0 lattice (sqrt 2 c0/ax): an order of magnitude
-    return estimate_events(cfg, len(run.initial_bonds), math.sqrt(2.0) * cfg.material.c0 / cfg.specimen.ax)
+    return estimate_events(cfg, run.bond_count, math.sqrt(2.0) * cfg.material.c0 / cfg.specimen.ax)
 
 
 def _say_events(cfg, run):
@@ -196,7 +196,7 @@ def _say_events(cfg, run):
         sc = cfg.scheme
         limit = f"scheme.max_events = {sc.max_events}" if sc.max_events else "no scheme.max_events limit"
         print(f"ncdtruss: this history takes about {est:,} attach/detach events (an estimate from S, the strain "
-              f"path and {len(run.initial_bonds)} bonds; within a factor of about 3), each resolved by the "
+              f"path and {run.bond_count} bonds; within a factor of about 3), each resolved by the "
               f"{sc.name} scheme; {limit}, scheme.max_seconds = {sc.max_seconds or 'none'}: past them the run "
               "ends with the outcome 'budget', its records kept (docs/accuracy.md: when to switch)", file=sys.stderr)
 
@@ -205,7 +205,7 @@ def _say_series_size(cfg, run):
     """Before a large time series starts: its estimated size and how to thin it."""
     from ..io.series import estimate_size
 
-    est = estimate_size(cfg, run.specimen.n, len(run.initial_bonds), _events(cfg, run))
+    est = estimate_size(cfg, run.particle_count, run.bond_count, _events(cfg, run))
     if est is not None and est[2] > 100e6:
         states, per_state, total = est
         print(f"ncdtruss: the time series will be about {states} states x {per_state / 1e3:.0f} kB = "
