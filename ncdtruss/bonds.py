@@ -224,10 +224,11 @@ def initial_bonds(x: np.ndarray, period: float, radius: float) -> Bonds:
     return Bonds(i, j, s, d.copy())
 
 
-def initial_bonds_and_near(x: np.ndarray, period: float, radius: float, factor: float):
+def initial_bonds_and_near(x: np.ndarray, period: float, radius: float, factor: float, search=None):
     """:func:`initial_bonds` (the same bonds, in the same order) and the sorted pair keys of
-    every pair within ``factor`` R (≥ 1), from one search."""
+    every pair within ``factor`` R (≥ 1), from one search (``search``: a function like
+    :func:`pairs_within`, e.g. a strip's, which keeps the pairs with an owned end)."""
     check_radius(radius, period)
-    i, j, s, d = pairs_within(x, period, radius * factor)
+    i, j, s, d = (search or pairs_within)(x, period, radius * factor)
     keep = d <= radius
     return Bonds(i[keep], j[keep], s[keep], d[keep].copy()), pair_keys(i, j, s, len(x))

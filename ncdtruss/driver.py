@@ -72,10 +72,7 @@ class Run:
         self.comm = comm
         self.observers = list(observers)
         self.specimen = sp = specimen if specimen is not None else make_specimen(cfg)
-        self.c0 = cfg.material.c0
-        self.detach_strain = cfg.material.detach_strain
-        self.reattach = cfg.scheme.reattach
-        self.radius = interaction_radius(cfg.specimen.connectivity, sp.ax, sp.ay)
+        scale = self._model(cfg, sp.ax, sp.ay)
         if sp.bonds is not None:  # a network of one's own
             check_radius(self.radius, sp.period0)
             self.initial_bonds = sp.bonds
@@ -85,10 +82,7 @@ class Run:
         self.verlet = VerletList(self.radius)   # the attach test's candidate pairs
         self._rows_y = (2 * np.asarray(sp.top) + 1, 2 * np.asarray(sp.bottom) + 1)  # flat indices of their y
         self.h0 = self.height(sp.positions)
-        self.vfe = normalization(cfg.specimen.connectivity, sp.ax, sp.ay, self.c0)
-        scale = self.vfe if cfg.load.stress_units == "normalized" else 1.0
         self.control = make_control(cfg.load.control, sp, scale, cfg.solver.runaway_strain)
-        self.advance, self.relax = SCHEMES[cfg.scheme.name]
         self.topology = LiveTopology(sp, cfg.load.control, self.c0, cfg.solver, comm, radius=self.radius)
         if sp.bonds is None:     # the first pattern's pairs come from the same search as the bonds
             self.topology.first_pattern = (self.initial_bonds, near)
@@ -98,6 +92,17 @@ class Run:
         self.state = state if state is not None else RunState.initial(sp, self.initial_bonds)
         self.budget = Budget(cfg.scheme)
         self.topology.restore(self.state, self.control)
+
+    def _model(self, cfg, ax, ay) -> float:
+        """The material, the scheme, R and V_f E of ``cfg`` for cells ax x ay; returns the
+        stress unit of the load parameter (c0/ax per unit)."""
+        self.c0 = cfg.material.c0
+        self.detach_strain = cfg.material.detach_strain
+        self.reattach = cfg.scheme.reattach
+        self.radius = interaction_radius(cfg.specimen.connectivity, ax, ay)
+        self.vfe = normalization(cfg.specimen.connectivity, ax, ay, self.c0)
+        self.advance, self.relax = SCHEMES[cfg.scheme.name]
+        return self.vfe if cfg.load.stress_units == "normalized" else 1.0
 
     def height(self, x) -> float:
         """H = mean top y − mean bottom y of positions ``x`` (n, 2)."""

@@ -149,24 +149,17 @@ class KspSetup:
         if particles_only in self._nns:
             return self._nns[particles_only]
         p = self.problem
-        # (about the specimen's mean position: on a strip the same point on every process)
-        c = p.base_x - (p.centre if hasattr(p, "centre") else p.base_x.mean(axis=0))
+        c = p.base_x - p.centre       # (the same point on every process)
         modes = np.zeros((3, 2 * len(c)))
         modes[0, 0::2] = 1.0
         modes[1, 1::2] = 1.0
         modes[2, 0::2] = -c[:, 1]
         modes[2, 1::2] = c[:, 0]
         n = p.nfree if particles_only else p.ndof
-        lo, hi = min(p.lo, n), min(p.hi, n)
         vecs = []
         for m in modes:
             v = self._vec(n)
-            if getattr(p, "distributed_local", False):
-                v.setArray(p.owned_modes(m, n))
-            else:
-                full = np.zeros(n)
-                full[: p.nfree] = m[p.dm.free_flat]
-                v.setArray(full[lo:hi])
+            v.setArray(p.owned_modes(m, n))
             for u in vecs:  # Gram-Schmidt with PETSc's (parallel) dot products
                 v.axpy(-v.dot(u), u)
             v.normalize()
@@ -277,7 +270,7 @@ class NewtonSolver(KspSetup):
         """The problem's unknown vector of ``v``: all of it (serial, or gathered from every
         process), or on a strip the unknowns its bonds need (:mod:`ncdtruss.strip_problem`)."""
         p = self.problem
-        if getattr(p, "distributed_local", False):
+        if p.distributed_local:
             return self._read(v).copy()
         a = v.getArray(readonly=True)
         return a.copy() if p.partition is None else p.partition.allgather(a)

@@ -77,9 +77,8 @@ class FullVectors:
         return bool(np.isfinite(a).all())
 
     def any_true(self, flag) -> bool:
-        """``flag`` on any process."""
-        part = getattr(self, "partition", None)
-        return bool(flag) if part is None else part.allsum(int(bool(flag))) > 0
+        """``flag`` on any process (of a replicated problem's partition)."""
+        return bool(flag) if self.partition is None else self.partition.allsum(int(bool(flag))) > 0
 
 
 class BondRows:
@@ -119,6 +118,9 @@ class TrussProblem(FullVectors, BondRows):
     partition : a :class:`~ncdtruss.distributed.Partition` factory (called with this
                 problem) when the rows are split over processes; None: serial
     """
+
+    # (the solver reads back the full vector, not only the unknowns a strip's bonds need)
+    distributed_local = False
 
     def __init__(self, specimen, bonds, x, period, control="stress", c0=1.0, partition=None, dm=None,
                  pattern_of=None, pattern_keys=None):
@@ -282,6 +284,18 @@ class TrussProblem(FullVectors, BondRows):
         x.reshape(-1)[self.dm.free_flat] = q[: self.nfree]
         period = q[self.dm.ldof] if self.dm.ldof >= 0 else self.base_period
         return x, float(period)
+
+    @property
+    def centre(self):
+        """The particles' mean position (the centre of GAMG's rotation mode)."""
+        return self.base_x.mean(axis=0)
+
+    def owned_modes(self, mode, n):
+        """This process's rows of a rigid-body mode (2 n,) as a vector of the first ``n``
+        unknowns (GAMG's near-null space)."""
+        full = np.zeros(n)
+        full[: self.nfree] = mode[self.dm.free_flat]
+        return full[min(self.lo, n):min(self.hi, n)]
 
     def owned_of(self, q) -> np.ndarray:
         """This process's rows of a full vector (what it sets in a PETSc vector)."""

@@ -330,7 +330,7 @@ class StripProblem(_StripSums, BondRows):
                 return data
             mine = self._lrow.assemble_components(k[self._lseam], self._ltake, self._lcoef) if self._lrow \
                 is not None else np.zeros(0)
-            parts = self.view.gatherv_to_last(mine)
+            parts = self.view.gatherv_to_last(mine, self._lcounts if self.owns_l else None)
             if not self.owns_l:
                 return data
             lrow = np.bincount(self._lslots, weights=parts, minlength=len(self._lunion))

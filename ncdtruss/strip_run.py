@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from .bonds import Bonds, VerletList, interaction_radius, pair_keys, pairs_within
+from .bonds import Bonds, VerletList, initial_bonds_and_near, pairs_within
 from .control import StrainControl, StressControl
 from .driver import Run, specimen_seed
 from .element import energy
@@ -76,8 +76,9 @@ class StripView:
         """The largest value over the processes; NaN if any process has NaN (mpi4py's MAX
         of Python numbers would drop it, depending on the order)."""
         from mpi4py import MPI
-        nan = self.mpi.allreduce(bool(v != v), op=MPI.LOR)
-        return math.nan if nan else self.mpi.allreduce(v, op=MPI.MAX)
+        # one reduction of (is NaN, value): tuples compare the flag first
+        nan, top = self.mpi.allreduce((bool(v != v), -math.inf if v != v else v), op=MPI.MAX)
+        return math.nan if nan else top
 
     def allmin(self, v):
         from mpi4py import MPI
@@ -100,12 +101,11 @@ class StripView:
         out = self.mpi.gather(np.asarray(a), root=self.size - 1)
         return [np.asarray(p, np.int64) for p in out] if self.last else None
 
-    def gatherv_to_last(self, values):
-        """Concatenated values of every process on the last one (counts fixed per
-        pattern, learnt on the first call)."""
+    def gatherv_to_last(self, values, counts=None):
+        """Concatenated values of every process on the last one; ``counts``: how many
+        each process sends, known there (the pattern's; None elsewhere)."""
         from mpi4py import MPI
         values = np.ascontiguousarray(values, float)
-        counts = self.mpi.gather(len(values), root=self.size - 1)
         if self.last:
             out = np.empty(int(sum(counts)))
             self.mpi.Gatherv(values, [out, counts, MPI.DOUBLE], root=self.size - 1)
@@ -221,29 +221,18 @@ class StripRun(Run):
 
     def __init__(self, cfg, observers=(), comm=None):
         from .budget import Budget
-        from .moduli import normalization
-        from .schemes import SCHEMES
 
         self.cfg, self.comm, self.observers = cfg, comm, list(observers)
         self.outdir = None          # (where write_positions writes; the command line sets it)
-        mpi = comm.tompi4py()
-        self.c0, self.detach_strain, self.reattach = cfg.material.c0, cfg.material.detach_strain, cfg.scheme.reattach
         s = cfg.specimen
-        self.radius = interaction_radius(s.connectivity, s.ax, s.ay)
-        self.specimen = sp = self.view = strip_specimen(cfg, mpi, self.radius)
-        from .bonds import check_radius
-        check_radius(self.radius, sp.period0)
-        i, j, sh, d = local_pairs(sp, sp.positions, sp.period0, self.radius * (1.0 + PATTERN_MARGIN))
-        near = pair_keys(i, j, sh, sp.n)
-        keep = d <= self.radius
-        self.initial_bonds = Bonds(i[keep], j[keep], sh[keep], d[keep].copy())
+        scale = self._model(cfg, s.ax, s.ay)
+        self.specimen = sp = self.view = strip_specimen(cfg, comm.tompi4py(), self.radius)
+        self.initial_bonds, near = initial_bonds_and_near(sp.positions, sp.period0, self.radius,
+                                                          1.0 + PATTERN_MARGIN, search=self.search)
         self.verlet = StripVerlet(sp, self.radius)
         self.h0 = self.height(sp.positions)
-        self.vfe = normalization(s.connectivity, s.ax, s.ay, self.c0)
-        scale = self.vfe if cfg.load.stress_units == "normalized" else 1.0
         ctl = StripStrainControl if cfg.load.control == "strain" else StressControl
         self.control = ctl(sp, scale, cfg.solver.runaway_strain)
-        self.advance, self.relax = SCHEMES[cfg.scheme.name]
         self.topology = StripTopology(sp, cfg.load.control, self.c0, cfg.solver, comm, self.radius)
         self.topology.first_pattern = (self.initial_bonds, near)
         b = self.initial_bonds
