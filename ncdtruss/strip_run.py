@@ -321,6 +321,40 @@ class StripRun(Run):
         gb = Bonds(self.view.global_ids(b.i), self.view.global_ids(b.j), b.shift, b.d0, b.born)
         return gb, values[own], (np.full(len(b), self._updates - 1, np.int64), order)
 
+    def bond_updates(self) -> np.ndarray:
+        """The update that attached each local bond (0: an initial bond), a copy: with the
+        pair, it is the bond's place in the serial bond order (:meth:`piece_frame`)."""
+        return self._order.copy()
+
+    def piece_frame(self, x, period, bonds, updates, fields, attached_keys, row):
+        """This process's piece of a written state (collective): the drawing of
+        :func:`~ncdtruss.io.series.network_frame` of its owned particles and the bonds
+        whose first particle it owns, with the ids of the serial run's drawing (its points
+        and cells put back together by those ids are the serial run's state)."""
+        from .io.series import network_frame
+
+        v, lay = self.view, self.view.layout
+        assert len(updates) == len(bonds), (len(updates), len(bonds))
+        f = network_frame(x, period, bonds, v.positions, np.flatnonzero(v.is_bottom), np.flatnonzero(v.is_top),
+                          self.c0, fields, attached_keys, row, part=(lay.owned.start, lay.owned.stop), halo=v.halo)
+        own, seam = v.owned_bonds(bonds), bonds.shift != 0
+        keys = bonds.keys(lay.n)
+        gb, _ = serial_places(v.mpi, updates, keys, own, self._updates)
+        gs, ms = serial_places(v.mpi, updates[seam], keys[seam], own[seam], self._updates)
+        nb, n_loc, m = self.count_bonds(bonds), lay.n, int(seam.sum())
+        pid = f.point_ids + lay.g0
+        t = f.point_ids[f.point_ids >= n_loc] - n_loc               # images: of J (t < m), of I
+        pid[f.point_ids >= n_loc] = lay.n_global + np.where(t < m, gs[np.minimum(t, m - 1)],
+                                                            ms + gs[np.maximum(t - m, 0)])
+        b = len(bonds)
+        cid = f.cell_ids
+        f.cell_ids = np.where(cid < b, gb[np.minimum(cid, b - 1)], nb + gs[np.maximum(cid - b, 0)])
+        f.point_ids = pid
+        for name, data in (("particle_id", f.point_data), ("bond_i", f.cell_data), ("bond_j", f.cell_data)):
+            if name in data:
+                data[name] = data[name] + np.int32(lay.g0)
+        return f
+
     def _moduli(self, st):
         st.moduli = strip_moduli(self, self.topology.get(st) if self.control.name == "stress" else None)
 
@@ -421,6 +455,33 @@ class StripRun(Run):
         return res
 
 
+def serial_places(mpi, updates, keys, mask, count):
+    """The place of each local bond of ``mask`` in the serial order of all the processes'
+    bonds of their masks (-1 off the mask), and how many those are (collective).
+
+    The serial order is by the update that attached a bond (``updates``, < ``count``),
+    then by pair key; the keys order a bond by its first particle first, and the processes
+    own increasing ranges of particles, so within one update every bond of process r
+    comes before every bond of process r + 1: a bond's place is the bonds of the earlier
+    updates, plus the earlier processes' bonds of its update, plus its place among its
+    own process's bonds of that update."""
+    from mpi4py import MPI
+
+    sel = np.flatnonzero(mask)
+    sel = sel[np.lexsort((keys[sel], updates[sel]))]
+    u = np.asarray(updates[sel], np.int64)
+    here = np.bincount(u, minlength=count).astype(np.int64)
+    total, before = np.empty_like(here), np.zeros_like(here)
+    mpi.Allreduce(here, total, op=MPI.SUM)
+    mpi.Exscan(here, before, op=MPI.SUM)
+    if mpi.Get_rank() == 0:
+        before[:] = 0                  # (Exscan leaves rank 0's buffer undefined)
+    start = np.cumsum(total) - total + before - (np.cumsum(here) - here)
+    out = np.full(len(updates), -1, np.int64)
+    out[sel] = start[u] + np.arange(len(sel))
+    return out, int(total.sum())
+
+
 def _merge_events(parts):
     """Every process's event log as one, in the serial order: by update, then detachments
     before attachments, each in the serial bond order (the update that attached the bond,
@@ -470,8 +531,6 @@ def strip_run_possible(cfg, restart=False) -> str:
     """Why a run under MPI cannot go on strips (the replicated path is taken then), or ''."""
     if cfg.specimen.network or cfg.specimen.positions:
         return "the specimen is read from a file"
-    if cfg.output.write:
-        return "a time series is written"
     if cfg.output.checkpoint_every or restart:
         return "the run is checkpointed"
     return ""

@@ -81,37 +81,47 @@ def test_two_ranks_give_the_serial_records(tmp_path, case):
 
 
 def test_two_ranks_write_the_series_in_pieces_that_make_the_serial_states(tmp_path):
-    """Each rank writes its piece of every state (its particles, the bonds whose first
-    particle it owns); the .pvtu VTK reads is their union, which put back together by the
-    global ids is the state rank 0 wrote to the XDMF bit for bit, and the serial run's
-    state: the same bonds in the same order, the same integer fields, floats to 1e-9."""
+    """On strips each rank writes its piece of every state (its own rows' particles, the
+    bonds whose first particle it owns), to a VTU piece and to its own HDF5 file of the
+    XDMF; no rank holds the whole state. The .pvtu VTK reads is the pieces' union; put
+    back together by the global ids it is the XDMF's spatial collection of the same
+    pieces, bit for bit, and the serial run's state: the same bonds in the same order, the
+    same integer fields, floats to 1e-9."""
     pv = pytest.importorskip("pyvista")
     from ncdtruss.io.mesh import read_state
-    from ncdtruss.io.series import Series, piece_range
+    from ncdtruss.io.series import Series
 
-    sets = ["scheme.name=relaxed", "specimen.nx=12", "specimen.ny=12", "load.increments=10"]
+    # 13 rows over 2 processes: strips of 6 and 7 rows (not equal particle ranges)
+    sets = ["scheme.name=relaxed", "specimen.nx=12", "specimen.ny=13", "load.increments=10"]
     _run(tmp_path / "serial", sets, args=["--write", "vtu,xdmf"])
-    _run(tmp_path / "mpi", sets, ranks=2, args=["--write", "vtu,xdmf"])
+    _run(tmp_path / "mpi", sets, ranks=2, args=["--write", "vtu,xdmf", "--topology-changes"])
+    assert read_summary(str(tmp_path / "mpi"))["distribution"] == "strips"
+    assert sorted(f for f in os.listdir(tmp_path / "mpi") if f.endswith(".h5")) == ["network_p0.h5", "network_p1.h5"]
     serial, mpi = Series(str(tmp_path / "serial" / "network.pvd")), Series(str(tmp_path / "mpi" / "network.pvd"))
-    assert mpi.states == serial.states and len(mpi.states) > 10
+    assert set(serial.states) <= set(mpi.states) and len(mpi.states) > 10
     assert all(f.endswith(f"vtu/network_{k:06d}.pvtu") for k, f in mpi.files.items())
     assert len(os.listdir(tmp_path / "mpi" / "vtu")) == 3 * len(mpi.states)
     xdmf = Series(str(tmp_path / "mpi" / "network.xdmf"))
+    assert xdmf.states == mpi.states
     n = read_summary(str(tmp_path / "serial"))["particles"]
+    ranges = {0: (0, 6 * 12), 1: (6 * 12, n)}
     for k in mpi.states:
         for rank in (0, 1):
             piece = pv.read(str(tmp_path / "mpi" / "vtu" / f"network_{k:06d}_p{rank}.vtu"))
             gid, dup = np.asarray(piece.point_data["global_point_id"]), np.asarray(piece.point_data["vtkGhostType"])
-            lo, hi = piece_range(n, rank, 2)
+            lo, hi = ranges[rank]
             assert np.array_equal(gid[(dup == 0) & (gid < n)], np.arange(lo, hi))
             assert ((dup == 1) == ((gid < lo) | ((gid >= hi) & (gid < n)))).all()
             bi = np.asarray(piece.cell_data["bond_i"])
             assert ((bi >= lo) & (bi < hi)).all() and piece.field_data["state"][0] == k
         union = pv.read(mpi.files[k])
         assert union.n_points > n and union.point_data["vtkGhostType"].sum() > 0
-        got, ref, whole = mpi.read(k), serial.read(k), xdmf.read(k)
+        got, whole = mpi.read(k), xdmf.read(k)
         assert np.array_equal(got.points, whole.points)
-        assert np.array_equal(got.cells_dict[pv.CellType.LINE], whole.cells_dict[pv.CellType.POLY_LINE])
+        assert np.array_equal(got.cells_dict[pv.CellType.LINE], whole.cells_dict[pv.CellType.LINE])
+        if k not in serial.states:         # (a topology change between the serial run's states)
+            continue
+        ref = serial.read(k)
         assert np.array_equal(got.cells_dict[pv.CellType.LINE], ref.cells_dict[pv.CellType.LINE])
         assert set(got.point_data.keys()) == set(ref.point_data.keys())
         assert set(got.cell_data.keys()) == set(ref.cell_data.keys())

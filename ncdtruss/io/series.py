@@ -17,18 +17,21 @@ closing tags are written over the old closing tags (:class:`Collection`), so a s
 costs the same whatever the number of states before it, and after every state the file
 is whole (an interrupted run leaves a series that opens).
 
-Under MPI (``mpiexec -n P ncdtruss run``) the state is replicated on every rank, and each
-rank writes its **piece** of the VTU state, ParaView's parallel convention:
-``vtu/network_SSSSSS_pK.vtu`` (rank K) and ``vtu/network_SSSSSS.pvtu`` (rank 0, written
-once every piece is complete), which lists the pieces and declares their arrays;
-``network.pvd`` lists the ``.pvtu``. Piece K holds the particles of :func:`piece_range`
-(contiguous particle index ranges, i.e. horizontal strips) and the bonds whose first
-particle I is among them, with the points they reach: the ghost points of its seam bonds
-and copies of the other pieces' particles at the far end of a bond (flagged with VTK's
-``vtkGhostType`` = 1, a duplicate point). Each piece point and cell also carries
-``global_point_id`` / ``global_cell_id`` (VTK's ``GlobalIds``), its index in the serial
-layout below, so :func:`read_pvtu` puts the pieces back together as the serial run's
-grid. The XDMF is written by rank 0 alone (:class:`XdmfSeries`).
+Under MPI (``mpiexec -n P ncdtruss run``) each rank writes its **piece** of the VTU
+state, ParaView's parallel convention: ``vtu/network_SSSSSS_pK.vtu`` (rank K) and
+``vtu/network_SSSSSS.pvtu`` (rank 0, written once every piece is complete), which lists
+the pieces and declares their arrays; ``network.pvd`` lists the ``.pvtu``. Piece K holds
+the particles rank K owns (a run on strips: its strip's rows, :mod:`ncdtruss.strips`; a
+replicated run: the index range of :func:`piece_range`; particles are numbered row by
+row, so both are horizontal strips) and the bonds whose first particle I is among them,
+with the points they reach: the ghost points of its seam bonds and copies of the other
+pieces' particles at the far end of a bond (flagged with VTK's ``vtkGhostType`` = 1, a
+duplicate point). Each piece point and cell also carries ``global_point_id`` /
+``global_cell_id`` (VTK's ``GlobalIds``), its index in the serial layout below, so
+:func:`read_pvtu` puts the pieces back together as the serial run's grid. The XDMF of a
+replicated run is written by rank 0 alone, whole; on strips no rank holds the whole
+state, and each rank writes its piece to its own HDF5 file, listed by rank 0 as a spatial
+collection per state (:class:`XdmfSeries`).
 
 The "time" of both collections is the state index (monotone); the load goes back on
 unloading, so it is a field-data value of each state together with σ22, ε11, ε22, L.
@@ -146,7 +149,7 @@ def _layout(n, bonds, part):
 
 
 def network_frame(x, period, bonds, x0, bottom, top, c0=1.0, fields=SERIES_FIELDS, attached_keys=None,
-                  row=None, part=None) -> Frame:
+                  row=None, part=None, halo=None) -> Frame:
     """Build the drawing of one state (see the module docstring for the layout).
 
     x, x0        : (n, 2) current and initial positions (ax)
@@ -158,6 +161,9 @@ def network_frame(x, period, bonds, x0, bottom, top, c0=1.0, fields=SERIES_FIELD
     row          : the run's record of the state (field data); None for none
     part         : (lo, hi): only the piece of the particles [lo, hi) (:func:`_layout`),
                    with its ``point_ids``, ``cell_ids`` and ``owned``; None: everything
+    halo         : a strip's :class:`~ncdtruss.strips.Halo`: ``x`` and ``bonds`` are a
+                   strip's (the bonds with an owned end), and the net force of a ghost
+                   particle (the far end of a seam bond) is its owner's
     """
     n = len(x)
     b = len(bonds)
@@ -192,7 +198,7 @@ def network_frame(x, period, bonds, x0, bottom, top, c0=1.0, fields=SERIES_FIELD
         flag[bottom] = 1
         flag[top] = 2
         pd["boundary"] = flag[point_src]
-    _force_fields(want, x, period, bonds, c0, point_src, cell_src, part is None, pd, cd)
+    _force_fields(want, x, period, bonds, c0, point_src, cell_src, part is None or halo is not None, pd, cd, halo)
     if "d0" in want:
         cd["d0"] = bonds.d0[cell_src]
     if "born" in want:
@@ -213,10 +219,12 @@ def network_frame(x, period, bonds, x0, bottom, top, c0=1.0, fields=SERIES_FIELD
     return Frame(state, float(state), points, cells, pd, cd, fd, point_ids, cell_ids, owned)
 
 
-def _force_fields(want, x, period, bonds, c0, point_src, cell_src, whole, pd, cd):
+def _force_fields(want, x, period, bonds, c0, point_src, cell_src, whole, pd, cd, halo=None):
     """net_force (points), axial_force and strain (cells) into ``pd`` / ``cd``, from the
-    bonds they need: all of them for the whole drawing; for a piece, those touching one of
-    its points' particles (net_force) or those it draws."""
+    bonds they need: all of them for the whole drawing (and a strip's piece: its bonds are
+    those with an owned end, the ghosts' net forces come from their owners through
+    ``halo``); for a piece of a replicated state, those touching one of its points'
+    particles (net_force) or those it draws."""
     if not want & {"net_force", "axial_force", "strain"}:
         return
     n = len(x)
@@ -239,6 +247,8 @@ def _force_fields(want, x, period, bonds, c0, point_src, cell_src, whole, pd, cd
         net = np.zeros((n, 3))
         for k in range(2):
             net[:, k] = np.bincount(i, fn[:, k], n) - np.bincount(j, fn[:, k], n)
+        if halo is not None:
+            halo.exchange(net)
         pd["net_force"] = net[point_src]
     if "axial_force" in want:
         cd["axial_force"] = f[at]
@@ -312,6 +322,20 @@ class Ranks:
         if self._mpi is not None:
             self._mpi.Barrier()
 
+    def gather(self, obj) -> list | None:
+        """Every rank's ``obj`` on rank 0 (a list in rank order), None on the others."""
+        if self._mpi is None:
+            return [obj]
+        return self._mpi.gather(obj, root=0)
+
+
+def piece_data(frame: Frame):
+    """The point and cell data of a piece as written: the frame's, with the global ids
+    and VTK's ghost flag (module docstring)."""
+    pd = {**frame.point_data, POINT_IDS: frame.point_ids, GHOST_TYPE: (~frame.owned).astype(np.uint8)}
+    cd = {**frame.cell_data, CELL_IDS: frame.cell_ids}
+    return pd, cd
+
 
 class VtuSeries:
     """``network.pvd`` listing a ``.vtu`` per state (one process) or a ``.pvtu`` per state
@@ -346,8 +370,7 @@ class VtuSeries:
                       frame.cell_data, frame.field_data)
             self.pvd.add(_pvd_entry(frame.time, stem + ".vtu"))
             return
-        pd = {**frame.point_data, POINT_IDS: frame.point_ids, GHOST_TYPE: (~frame.owned).astype(np.uint8)}
-        cd = {**frame.cell_data, CELL_IDS: frame.cell_ids}
+        pd, cd = piece_data(frame)
         ids = (POINT_IDS, CELL_IDS)
         write_vtu(os.path.join(self.outdir, f"{stem}_p{self.ranks.rank}.vtu"), frame.points, frame.cells, pd, cd,
                   frame.field_data, ids)
@@ -373,7 +396,10 @@ def series_files(outdir) -> list:
 def _xdmf_type(a):
     if a.dtype.kind == "f":
         return f'NumberType="Float" Precision="{a.dtype.itemsize}"'
-    return f'NumberType="Int" Precision="{a.dtype.itemsize}"'
+    if a.dtype.itemsize == 1:
+        return 'NumberType="UChar" Precision="1"' if a.dtype.kind == "u" else 'NumberType="Char" Precision="1"'
+    kind = "UInt" if a.dtype.kind == "u" else "Int"
+    return f'NumberType="{kind}" Precision="{a.dtype.itemsize}"'
 
 
 XDMF_HEAD = ('<?xml version="1.0"?>\n<Xdmf Version="3.0">\n<Domain>\n'
@@ -381,43 +407,60 @@ XDMF_HEAD = ('<?xml version="1.0"?>\n<Xdmf Version="3.0">\n<Domain>\n'
 XDMF_TAIL = "</Grid>\n</Domain>\n</Xdmf>\n"
 
 
+def piece_h5(rank) -> str:
+    """The HDF5 file of piece ``rank`` of a series written on strips."""
+    return f"network_p{rank}.h5"
+
+
+_PIECE_H5 = re.compile(r"network_p\d+\.h5$")
+
+
 class XdmfSeries:
     """``network.xdmf`` (temporal collection; each state its own Geometry and Topology)
     with the arrays in ``network.h5`` under ``/state_SSSSSS/``.
 
-    Under MPI rank 0 alone writes it, the whole state: h5py here is built without MPI
-    (``h5py.get_config().mpi`` is False, as for Debian's python3-h5py), so the ranks cannot
-    write one HDF5 file together, and the state is replicated on every rank (the
-    attach-detach update runs on all of them), so rank 0 has every array without any
-    communication. The XDMF of an MPI run is the serial run's."""
+    Under MPI, a replicated state (``ranks`` None) is written by rank 0 alone, whole: the
+    XDMF of such a run is the serial run's. h5py here is built without MPI
+    (``h5py.get_config().mpi`` is False, as for Debian's python3-h5py), so the ranks
+    cannot write one HDF5 file together. On strips (``ranks`` given) no rank holds the
+    whole state, so each writes its piece (the VTU piece's points, cells and arrays, with
+    the global ids and the ghost flag) to its own ``network_pK.h5``, and rank 0 lists the
+    pieces of every state as a spatial collection (``GridType="Collection"
+    CollectionType="Spatial"``), one ``Uniform`` grid per piece, inside the temporal one."""
 
-    def __init__(self, outdir):
+    def __init__(self, outdir, ranks=None):
         self.outdir = outdir
+        self.ranks = ranks
         self.xdmf = Collection(os.path.join(outdir, XDMF_NAME), XDMF_HEAD, XDMF_TAIL)
-        self.h5 = os.path.join(outdir, H5_NAME)
+        self.h5name = H5_NAME if ranks is None else piece_h5(ranks.rank)
+        self.h5 = os.path.join(outdir, self.h5name)
         self.fresh = True          # the first add truncates the HDF5 file
 
     def resume(self, first_state):
-        """Continue a series (a restarted run): keep the states before ``first_state``."""
+        """Continue a series (a restarted run): keep the states before ``first_state``
+        (each rank its HDF5 file, rank 0 the XDMF text)."""
         import h5py
 
-        if not (os.path.exists(self.xdmf.path) and os.path.exists(self.h5)):
+        if os.path.exists(self.h5):
+            with h5py.File(self.h5, "a") as h:
+                for name in [g for g in h if g.startswith("state_") and int(g[6:]) >= first_state]:
+                    del h[name]
+            self.fresh = False
+        if (self.ranks is not None and self.ranks.rank != 0) or not os.path.exists(self.xdmf.path):
             return
         grids = []
-        for grid in ET.parse(self.xdmf.path).getroot().iter("Grid"):
+        series = ET.parse(self.xdmf.path).getroot().find("Domain/Grid")
+        for grid in series.findall("Grid"):
             t = grid.find("Time")
-            if grid.get("GridType") == "Uniform" and t is not None and float(t.get("Value")) < first_state:
+            if t is not None and float(t.get("Value")) < first_state:
                 grids.append(ET.tostring(grid, encoding="unicode").strip())
-        with h5py.File(self.h5, "a") as h:
-            for name in [g for g in h if g.startswith("state_") and int(g[6:]) >= first_state]:
-                del h[name]
         self.xdmf.reset(grids)
-        self.fresh = False
 
     def add(self, frame: Frame):
         import h5py
 
         group = f"state_{frame.state:06d}"
+        pd, cd = (frame.point_data, frame.cell_data) if self.ranks is None else piece_data(frame)
         # opened and closed per state: the file is complete and unlocked between states
         with h5py.File(self.h5, "w" if self.fresh else "a") as h:
             self.fresh = False
@@ -426,25 +469,36 @@ class XdmfSeries:
             g = h.create_group(group)
             g["geometry"] = frame.points
             g["topology"] = frame.cells
-            for k, v in {**frame.point_data, **frame.cell_data}.items():
+            for k, v in {**pd, **cd}.items():
                 g[k] = v
-        self.xdmf.add(xdmf_grid(frame, group))
+        if self.ranks is None:
+            self.xdmf.add(xdmf_grid(frame, group))
+            return
+        texts = self.ranks.gather(xdmf_grid(frame, group, self.h5name, pd, cd,
+                                            name=f"{group}_p{self.ranks.rank}"))
+        if self.ranks.rank == 0:
+            self.xdmf.add(f'<Grid Name="{group}" GridType="Collection" CollectionType="Spatial">\n'
+                          f'<Time Value="{frame.time!r}"/>\n' + "\n".join(texts) + "\n</Grid>")
 
 
-def xdmf_grid(frame: Frame, group) -> str:
-    """The ``<Grid>`` of one state, its arrays in ``network.h5`` under ``/group/``."""
-    def item(name, a):
+def xdmf_grid(frame: Frame, group, h5=H5_NAME, point_data=None, cell_data=None, name=None) -> str:
+    """The ``<Grid>`` of one state, its arrays in the HDF5 file ``h5`` under ``/group/``
+    (the frame's data, or ``point_data`` / ``cell_data``); ``name``: a piece's grid (no
+    time of its own: its spatial collection has it)."""
+    def item(key, a):
         dims = " ".join(str(s) for s in a.shape)
         return (f'<DataItem Dimensions="{dims}" {_xdmf_type(a)} Format="HDF">'
-                f'{H5_NAME}:/{group}/{name}</DataItem>')
+                f'{h5}:/{group}/{key}</DataItem>')
 
     p, c = frame.points, frame.cells
-    out = [f'<Grid Name="{group}" GridType="Uniform">',
-           f'<Time Value="{frame.time!r}"/>',
-           f'<Topology TopologyType="Polyline" NumberOfElements="{len(c)}" NodesPerElement="2">'
-           + item("topology", c) + "</Topology>",
-           '<Geometry GeometryType="XYZ">' + item("geometry", p) + "</Geometry>"]
-    for center, data in (("Node", frame.point_data), ("Cell", frame.cell_data)):
+    out = [f'<Grid Name="{name or group}" GridType="Uniform">']
+    if name is None:
+        out.append(f'<Time Value="{frame.time!r}"/>')
+    out += [f'<Topology TopologyType="Polyline" NumberOfElements="{len(c)}" NodesPerElement="2">'
+            + item("topology", c) + "</Topology>",
+            '<Geometry GeometryType="XYZ">' + item("geometry", p) + "</Geometry>"]
+    for center, data in (("Node", frame.point_data if point_data is None else point_data),
+                         ("Cell", frame.cell_data if cell_data is None else cell_data)):
         for k, v in data.items():
             kind = "Vector" if v.ndim == 2 else "Scalar"
             out.append(f'<Attribute Name="{k}" AttributeType="{kind}" Center="{center}">'
@@ -471,7 +525,10 @@ class SeriesWriter:
     fields           : optional fields to write (empty: all of ``config.SERIES_FIELDS``)
 
     Under MPI every rank has one (``ncdtruss run`` gives it to all) and the run's ``comm``
-    says which rank it is: each writes its VTU piece, rank 0 the rest.
+    says which rank it is: each writes its VTU piece, rank 0 the rest. A run on strips
+    (one with ``piece_frame``, :class:`~ncdtruss.strip_run.StripRun`) makes each rank's
+    piece itself, with the serial layout's ids, and each rank writes its piece of the
+    XDMF too (:class:`XdmfSeries`).
     """
 
     def __init__(self, outdir, formats=("vtu", "xdmf"), every=1, topology_changes=False, fields=()):
@@ -500,10 +557,13 @@ class SeriesWriter:
         n = run.specimen.n
         if "attached" in self.fields:
             self._attached.extend(b.keys(n) for b in st.attached_since)
-        changed = bool(st.detached_since or st.attached_since)
-        due = (not self.written or state % self.every == 0
-               or (self.topology_changes and changed))
-        snapshot = (st.x.copy(), float(st.period), st.bonds.copy(), dict(row))
+        due = not self.written or state % self.every == 0
+        if self.topology_changes and not due:
+            # (on strips a process sees its own bonds: every process decides on all's)
+            due = run.anyall(bool(st.detached_since or st.attached_since))
+        strips = getattr(run, "piece_frame", None) is not None
+        snapshot = (st.x.copy(), float(st.period), st.bonds.copy(), dict(row),
+                    run.bond_updates() if strips else None)
         if due:
             self._write(run, *snapshot)
         else:
@@ -513,34 +573,44 @@ class SeriesWriter:
         if self._pending is not None:
             self._write(run, *self._pending)
 
-    def _write(self, run, x, period, bonds, row):
+    def _write(self, run, x, period, bonds, row, updates=None):
         sp = run.specimen
         if self.ranks is None:
-            self._start(Ranks(getattr(run, "comm", None)), int(row["state"]))
+            self._start(Ranks(getattr(run, "comm", None)), int(row["state"]), updates is not None)
         keys = np.concatenate(self._attached) if self._attached else None
-        args = (x, period, bonds, sp.positions, sp.bottom, sp.top, run.c0, self.fields, keys, row)
-        whole = network_frame(*args) if self.ranks.size == 1 or "xdmf" in self.formats and \
-            self.ranks.rank == 0 else None
-        for s in self.sinks:
-            if isinstance(s, VtuSeries) and self.ranks.size > 1:
-                s.add(network_frame(*args, part=piece_range(len(x), self.ranks.rank, self.ranks.size)))
-            else:
-                s.add(whole)
+        if updates is not None:         # on strips: this process's piece, in the serial layout's ids
+            piece = run.piece_frame(x, period, bonds, updates, self.fields, keys, row)
+            for s in self.sinks:
+                s.add(piece)
+        else:
+            args = (x, period, bonds, sp.positions, sp.bottom, sp.top, run.c0, self.fields, keys, row)
+            whole = network_frame(*args) if self.ranks.size == 1 or "xdmf" in self.formats and \
+                self.ranks.rank == 0 else None
+            for s in self.sinks:
+                if isinstance(s, VtuSeries) and self.ranks.size > 1:
+                    s.add(network_frame(*args, part=piece_range(len(x), self.ranks.rank, self.ranks.size)))
+                else:
+                    s.add(whole)
         self.written.append(int(row["state"]))
         self._attached = []
         self._pending = None
 
-    def _start(self, ranks, first_state):
+    def _start(self, ranks, first_state, pieces=False):
         """Before the first state. A run that starts at state 0 first removes a series an
         earlier run left in this directory (only this module's own file names), so that no
         file of another run is listed; a restarted run (first state > 0) continues the
-        series there, keeping its states before ``first_state``. Rank 0 does both; the
-        others wait for it."""
+        series there, keeping its states before ``first_state``. Rank 0 does both (and each
+        rank prunes its own HDF5 piece); the others wait for it. ``pieces``: a run on
+        strips (each rank writes its XDMF piece)."""
         self.ranks = ranks
         if "vtu" in self.formats:
             self.sinks.append(VtuSeries(self.outdir, ranks))
-        if "xdmf" in self.formats and ranks.rank == 0:
-            self.sinks.append(XdmfSeries(self.outdir))
+        if "xdmf" in self.formats and (pieces or ranks.rank == 0):
+            self.sinks.append(XdmfSeries(self.outdir, ranks if pieces else None))
+        if ranks.rank != 0 and first_state > 0:
+            for s in self.sinks:
+                if isinstance(s, XdmfSeries):
+                    s.resume(first_state)
         if ranks.rank == 0:
             os.makedirs(os.path.join(self.outdir, VTU_DIR) if "vtu" in self.formats else self.outdir,
                         exist_ok=True)
@@ -551,6 +621,7 @@ class SeriesWriter:
                     s.resume(first_state)
             else:
                 stale = [os.path.join(self.outdir, f) for f in (PVD_NAME, XDMF_NAME, H5_NAME)]
+                stale += [os.path.join(self.outdir, f) for f in sorted(os.listdir(self.outdir)) if _PIECE_H5.match(f)]
                 for path in stale + series_files(self.outdir):
                     if os.path.isfile(path):
                         os.unlink(path)
@@ -641,8 +712,12 @@ class Series:
         else:
             self.reader.set_active_time_value(float(state))
             mesh = self.reader.read()
-            if isinstance(mesh, pv.MultiBlock):
+            while isinstance(mesh, pv.MultiBlock) and len(mesh) == 1:
                 mesh = mesh[0]
+            if isinstance(mesh, pv.MultiBlock):          # a state in pieces (a run on strips)
+                points, cells, pd, cd, fd = merge_pieces(mesh.combine(), self.path)
+                fd = fd or {k: np.asarray(mesh[0].field_data[k]) for k in mesh[0].field_data.keys()}
+                mesh = _grid(points, cells, pd, cd, fd)
         return mesh
 
 
@@ -659,7 +734,15 @@ def pvtu_arrays(path):
                          "pyvista, which is not installed (pip install 'ncdtruss[viz]')") from None
     if not os.path.isfile(path):
         raise InputError(f"{path}: no such file (a state of the series is missing)")
-    m = pv.read(path)
+    return merge_pieces(pv.read(path), path)
+
+
+def merge_pieces(m, path):
+    """:func:`pvtu_arrays` of the pieces of one state read as one grid ``m`` (the pieces'
+    points and cells one after the other, as VTK reads a ``.pvtu`` or a spatial
+    collection of an XDMF); ``path`` names the file in an error."""
+    import pyvista as pv
+
     pd = {k: np.asarray(m.point_data[k]) for k in m.point_data.keys()}
     cd = {k: np.asarray(m.cell_data[k]) for k in m.cell_data.keys()}
     missing = [k for k, d in ((POINT_IDS, pd), (GHOST_TYPE, pd), (CELL_IDS, cd)) if k not in d]
@@ -674,7 +757,7 @@ def pvtu_arrays(path):
     points = np.empty((npt, 3))
     points[gid[own]] = np.asarray(m.points)[own]
     order = np.argsort(cid)
-    cells = m.cells_dict.get(pv.CellType.LINE, np.zeros((0, 2), np.int64))
+    cells = m.cells_dict.get(pv.CellType.LINE, m.cells_dict.get(pv.CellType.POLY_LINE, np.zeros((0, 2), np.int64)))
     cells = gid[np.asarray(cells, np.int64)][order]
     point_data = {}
     for k, v in pd.items():
@@ -687,9 +770,12 @@ def pvtu_arrays(path):
 
 def read_pvtu(path):
     """:func:`pvtu_arrays` as a ``pyvista.UnstructuredGrid`` of line cells."""
+    return _grid(*pvtu_arrays(path))
+
+
+def _grid(points, cells, pd, cd, fd):
     import pyvista as pv
 
-    points, cells, pd, cd, fd = pvtu_arrays(path)
     grid = pv.UnstructuredGrid({pv.CellType.LINE: cells}, points)
     for k, v in pd.items():
         grid.point_data[k] = v
