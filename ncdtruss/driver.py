@@ -246,3 +246,8 @@ class Run:
     def result(self, wall: float = 0.0):
         """The :class:`~ncdtruss.records.Result` of the run so far."""
         return build_result(self, self.state, wall)
+
+    def partial_result(self):
+        """The result so far, for a periodic write (on strips collective: every
+        process's events)."""
+        return self.result()

@@ -18,7 +18,7 @@ def run(cfg: Config | None = None, specimen: Specimen | None = None, observers=(
     return execute(Run(cfg, specimen, observers))
 
 
-def make_run(cfg: Config, observers=(), comm=None, restart=False, outdir=None):
+def make_run(cfg: Config, observers=(), comm=None, outdir=None):
     """The run of a validated ``cfg`` on the processes of ``comm`` (None: this one): under MPI
     on strips, nothing replicated (:mod:`ncdtruss.strip_run`) when the run can go there,
     else replicated (:mod:`ncdtruss.distributed`). ``outdir``: where a run on strips writes
@@ -26,7 +26,7 @@ def make_run(cfg: Config, observers=(), comm=None, restart=False, outdir=None):
     if comm is not None and comm.getSize() > 1:
         from .strip_run import StripRun, strip_run_possible
 
-        if not strip_run_possible(cfg, restart):
+        if not strip_run_possible(cfg):
             run = StripRun(cfg, observers=observers, comm=comm)
             run.outdir = outdir
             return run

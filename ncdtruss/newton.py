@@ -329,10 +329,12 @@ class NewtonSolver(KspSetup):
 
     def checkpoint_jacobian(self):
         """(x, period, σ) where the Jacobian Newton keeps into the next increment was
-        assembled, or None (none kept). Under MPI None: each process holds only the
-        positions its rows need (and two ranks are not bit-reproducible anyway), so a
-        restarted distributed run assembles a new one."""
-        if self.problem.partition is not None or not (self._factored and self.chord_rate > 0 and self._direct()):
+        assembled, or None (none kept). On strips each process notes its own positions
+        (its checkpoint is its own); replicated under MPI None: rank 0 alone checkpoints,
+        and each process holds only the positions its rows need, so a restarted replicated
+        run assembles a new one."""
+        replicated = self.problem.partition is not None and not self.problem.distributed_local
+        if replicated or not (self._factored and self.chord_rate > 0 and self._direct()):
             return None
         return self._kept
 

@@ -104,6 +104,17 @@ class BondRows:
         return np.column_stack([fx, fy]), fe
 
 
+def pattern_fits(keys, dofs, active, free, dm, bonds, n) -> bool:
+    """Whether a problem of ``bonds`` with DOF map ``dm`` can take the pattern of pair
+    ``keys`` made for a DOF map of (ndof, ldof) = ``dofs``, ``active`` particles and
+    ``free`` unknowns: the same DOF map, and its bonds in the solve among the keys."""
+    if not (dm.ndof == dofs[0] and dm.ldof == dofs[1] and np.array_equal(dm.active, active)
+            and np.array_equal(dm.free_flat, free)):
+        return False
+    ab = dm.active_bonds
+    return bool(np.isin(pair_keys(bonds.i[ab], bonds.j[ab], bonds.shift[ab], n), keys).all())
+
+
 class TrussProblem(FullVectors, BondRows):
     """Residual, Jacobian and energy of one bond set.
 
@@ -253,12 +264,8 @@ class TrussProblem(FullVectors, BondRows):
         (and its PETSc objects): the same DOF map, and its bonds in the solve among the
         pattern's pairs."""
         mine = self.dm
-        if not (dm.ndof == mine.ndof and dm.ldof == mine.ldof and np.array_equal(dm.active, mine.active)
-                and np.array_equal(dm.free_flat, mine.free_flat)):
-            return False
-        ab = dm.active_bonds
-        keys = pair_keys(bonds.i[ab], bonds.j[ab], bonds.shift[ab], self.specimen.n)
-        return bool(np.isin(keys, self._pattern_keys).all())
+        return pattern_fits(self._pattern_keys, (mine.ndof, mine.ldof), mine.active, mine.free_flat, dm, bonds,
+                            self.specimen.n)
 
     # -- state <-> unknowns -------------------------------------------------
     @property

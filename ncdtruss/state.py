@@ -40,6 +40,12 @@ class RunState:
     jacobian_x, jacobian_period, jacobian_sigma : where Newton's kept Jacobian was
                        assembled (positions, L, σ; None: none kept), set between
                        increments, so that a restart factors the same matrix
+    spare_keys, spare_dofs, spare_active, spare_free : when the bond set has changed
+                       and no topology is built yet, the last one's pattern (its pair
+                       keys) and what decides whether the next takes it over (its DOF
+                       map's ndof, ldof, active particles, free unknowns; and whether its
+                       solver fell back to MUMPS), set between increments, so that a
+                       restart builds the same pattern (:meth:`LiveTopology.restore`)
     moduli           : (E22, ν) at t = 0 once computed (None before)
     outcome, reason  : how the run ended (None while it runs)
     The counters are cumulative over the run.
@@ -76,6 +82,10 @@ class RunState:
     jacobian_x: Optional[np.ndarray] = None
     jacobian_period: float = math.nan
     jacobian_sigma: float = math.nan
+    spare_keys: Optional[np.ndarray] = None
+    spare_dofs: Optional[np.ndarray] = None
+    spare_active: Optional[np.ndarray] = None
+    spare_free: Optional[np.ndarray] = None
     outcome: Optional[str] = None
     reason: str = ""
 

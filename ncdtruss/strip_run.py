@@ -219,7 +219,9 @@ class StripRun(Run):
     """:class:`~ncdtruss.driver.Run` of one grid specimen on strips (see the module
     docstring); ``comm``: the PETSc communicator of the processes."""
 
-    def __init__(self, cfg, observers=(), comm=None):
+    def __init__(self, cfg, observers=(), comm=None, state=None, strip=None):
+        """``state`` and ``strip``: this process's state and :meth:`strip_arrays` of a
+        checkpoint to continue from (:func:`ncdtruss.io.checkpoint.restore`)."""
         from .budget import Budget
 
         self.cfg, self.comm, self.observers = cfg, comm, list(observers)
@@ -244,6 +246,28 @@ class StripRun(Run):
         self._order = np.zeros(len(self.initial_bonds), np.int64)   # (bonds_updated)
         self._bond_count = self.count_bonds(self.initial_bonds)
         self._updates = 1
+        if state is not None:
+            self._continue(state, strip)
+
+    def strip_arrays(self) -> dict:
+        """What a checkpoint of this process holds besides its :class:`RunState`: the
+        update that attached each local bond, the number of updates, the specimen's bond
+        count, and where the strip lies (checked at the restart)."""
+        lay = self.view.layout
+        return {"order": self._order, "updates": self._updates, "bond_count": self._bond_count,
+                "local": np.array([lay.g0, lay.g1, lay.size])}
+
+    def _continue(self, state, strip):
+        lay = self.view.layout
+        if list(np.asarray(strip["local"])) != [lay.g0, lay.g1, lay.size] or len(strip["order"]) != len(state.bonds):
+            from .errors import InputError
+            raise InputError(f"the checkpoint's piece of process {lay.rank} holds particles "
+                             f"{list(np.asarray(strip['local']))[:2]}, not this strip's [{lay.g0}, {lay.g1}): "
+                             "not a checkpoint of this configuration")
+        self.state = state
+        self._order = np.asarray(strip["order"], np.int64).copy()
+        self._updates, self._bond_count = int(strip["updates"]), int(strip["bond_count"])
+        self.topology.restore(state, self.control)
 
     # -- what the serial code asks of a run ----------------------------------------------
     def height(self, x) -> float:
@@ -427,13 +451,18 @@ class StripRun(Run):
         out["first_detachment_sigma22"] = float(records["sigma22"][first[0] - 1]) if len(first) else None
         return out
 
-    def result(self, wall: float = 0.0):
+    def partial_result(self):
+        """The result so far with every process's events on rank 0 (collective)."""
+        return self.result(gather=True)
+
+    def result(self, wall: float = 0.0, gather=False):
         """The run's result; at the end of the run (collective) with every process's events
-        on rank 0, in each update's (kind, pair) order, and the specimen's sums."""
+        on rank 0, in each update's (kind, pair) order, and the specimen's sums; with
+        ``gather`` (collective) the events too."""
         st = self.state
         at_end = getattr(self, "_at_end", False)
         saved = self._own_events = st.events
-        if at_end:
+        if at_end or gather:
             parts = self.view.mpi.gather(st.events, root=0)
             if self.view.rank == 0:
                 st.events = _merge_events(parts)
@@ -527,10 +556,8 @@ def strip_moduli(run, topology=None):
             newton.destroy()
 
 
-def strip_run_possible(cfg, restart=False) -> str:
+def strip_run_possible(cfg) -> str:
     """Why a run under MPI cannot go on strips (the replicated path is taken then), or ''."""
     if cfg.specimen.network or cfg.specimen.positions:
         return "the specimen is read from a file"
-    if cfg.output.checkpoint_every or restart:
-        return "the run is checkpointed"
     return ""

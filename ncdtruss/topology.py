@@ -17,7 +17,7 @@ from ._petsc import event
 from .bonds import pair_keys, pairs_within
 from .dofs import build_dofmap
 from .newton import PREFIX, NewtonSolver
-from .problem import TrussProblem
+from .problem import TrussProblem, pattern_fits
 
 
 # a new pattern also holds the pairs within (1 + PATTERN_MARGIN) R: 1078 more pairs (3 % more
@@ -76,6 +76,7 @@ class LiveTopology:
         self._spare = None      # the last (problem, solver), kept for the next bond set to take over
         self.radius = radius    # R: the pairs about to come within it join a new pattern
         self.first_pattern = None   # (the initial bonds, the keys of the pairs within the margin)
+        self._pending = None    # after a restart: the spare's pattern and DOF map (RunState.spare_*)
 
     def get(self, st):
         """(problem, solver) of ``st``'s bond set, built at ``st.x`` if there is none.
@@ -87,6 +88,7 @@ class LiveTopology:
         if self.problem is None:
             st.topology_x, st.topology_period = st.x.copy(), st.period
             spare, self._spare = self._spare, None
+            pending, self._pending = self._pending, None
             dm = self._dofmap(st)
             if spare is not None and not (spare[0].ndof > 0 and spare[0].can_share_pattern(dm, st.bonds)):
                 self._destroy(st, spare)
@@ -94,6 +96,10 @@ class LiveTopology:
             if spare is not None:
                 st.linear_fallbacks += int(spare[1].fell_back)
                 self._build(st.bonds, st.x, st.period, dm=dm, spare=spare)
+            elif pending is not None and pattern_fits(*pending, dm, st.bonds, self.specimen.n):
+                # (a restart where the run would have taken the spare's pattern over: the
+                # same pattern, built anew)
+                self._build(st.bonds, st.x, st.period, dm=dm, pattern_keys=pending[0])
             else:
                 self._build(st.bonds, st.x, st.period, dm=dm, pattern_keys=self._pattern_pairs(st))
             st.pattern_keys = self.problem.pattern_keys
@@ -130,8 +136,12 @@ class LiveTopology:
                                           **kw)
 
     def restore(self, st, control):
-        """Rebuild the topology ``st`` had (at ``st.topology_x``) after a restart."""
+        """Rebuild the topology ``st`` had (at ``st.topology_x``) after a restart; or, if
+        its bond set had changed since, note the spare's pattern for the next build."""
         if st.topology_x is None:
+            if st.spare_keys is not None:
+                st.linear_fallbacks += int(st.spare_dofs[2])
+                self._pending = (st.spare_keys, st.spare_dofs, st.spare_active, st.spare_free)
             return
         self._build(st.bonds, st.topology_x, st.topology_period, pattern_keys=st.pattern_keys)
         self.solver.solves = 1       # (a live topology at a checkpoint has been solved on)
@@ -140,9 +150,19 @@ class LiveTopology:
             self.solver.keep_jacobian(st.jacobian_x, st.jacobian_period, st.jacobian_sigma)
 
     def save_jacobian(self, st):
-        """Note in ``st`` where Newton's kept Jacobian was assembled (for a checkpoint)."""
+        """Note in ``st`` where Newton's kept Jacobian was assembled, and the spare's
+        pattern if no topology is built (for a checkpoint; references, no copies)."""
         kept = self.solver.checkpoint_jacobian() if self.solver is not None else None
         st.jacobian_x, st.jacobian_period, st.jacobian_sigma = kept or (None, math.nan, math.nan)
+        spare = self._spare if self.problem is None else None
+        if spare is not None and spare[0].ndof > 0:
+            p, dm = spare[0], spare[0].dm
+            st.spare_keys, st.spare_active, st.spare_free = p._pattern_keys, dm.active, dm.free_flat
+            st.spare_dofs = np.array([dm.ndof, dm.ldof, int(spare[1].fell_back)], np.int64)
+        elif self._pending is not None and self.problem is None:
+            pass                 # (restored, not built yet: st keeps the checkpoint's)
+        else:
+            st.spare_keys = st.spare_dofs = st.spare_active = st.spare_free = None
 
     def drop(self, st):
         """The bond set changed: the topology is kept only for the next one to take over
@@ -166,7 +186,9 @@ class LiveTopology:
     @staticmethod
     def _destroy(st, pair):
         st.linear_fallbacks += int(pair[1].fell_back)
+        st.spare_keys = st.spare_dofs = st.spare_active = st.spare_free = None
         pair[1].destroy()
 
     def fell_back(self) -> int:
         return int(self.solver is not None and self.solver.fell_back)
+

@@ -46,6 +46,10 @@ sys.exit(main(sys.argv[2:]))
     dict(specimen__disorder=0.5, load__increments=40),
     dict(specimen__disorder=0.6, specimen__seed=2, load__increments=30, scheme__name="staggered"),
     dict(specimen__disorder=0.5, load__control="strain", load__increments=30, load__targets=[0.0, -0.03, 0.0]),
+    # cut where the bond set has just changed and the next topology takes over the last
+    # one's pattern (RunState.spare_*): before, the restart built a new pattern and
+    # differed from state 24 on by rounding
+    dict(specimen__nx=12, specimen__ny=14, load__increments=40, scheme__name="relaxed"),
 ])
 def test_restart_equals_uninterrupted_bit_for_bit(tmp_path, kw):
     cfg = small_config(**kw)

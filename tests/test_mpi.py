@@ -213,3 +213,122 @@ def test_a_run_on_strips_holds_only_its_strip(tmp_path):
                        env=ENV, timeout=600, cwd=str(tmp_path))
     assert p.returncode == 0, p.stderr[-2000:]
     assert "OK completed strips 600" in p.stdout and "OK decisions" in p.stdout
+
+
+CHECKPOINT_SCRIPT = """
+import os, sys
+import numpy as np
+from ncdtruss._petsc import get_petsc
+from ncdtruss.config import load
+from ncdtruss.execute import make_run
+from ncdtruss.io.checkpoint import CHECKPOINT, restore, save
+from ncdtruss.io.files import write_run
+
+out, cut, sets = sys.argv[1], int(sys.argv[2]), sys.argv[3:]
+world = get_petsc().COMM_WORLD
+
+
+class CutAt:
+    def on_increment(self, run, done, total):
+        if done == cut:
+            save(run, os.path.join(out, CHECKPOINT))
+
+
+cfg = load(None, sets).validate()
+os.makedirs(out, exist_ok=True)
+full = make_run(cfg, [CutAt()], comm=world).run()
+if world.getRank() == 0:
+    write_run(full, out, cfg)
+    np.savez(os.path.join(out, "full.npz"), **{"r." + k: v for k, v in full.records.items()},
+             **{"e." + k: v for k, v in full.events.items()})
+world.tompi4py().Barrier()
+run = restore(out, comm=world)
+again = run.run()
+if world.getRank() == 0:
+    np.savez(os.path.join(out, "again.npz"), **{"r." + k: v for k, v in again.records.items()},
+             **{"e." + k: v for k, v in again.events.items()})
+    print(type(run).__name__, again.outcome, sorted(f for f in os.listdir(out) if f.startswith("checkpoint")))
+"""
+
+
+@pytest.mark.parametrize("case,cut", [("relaxed-stress", 23), ("event-strain", 13)])
+def test_a_run_on_strips_restarts_from_its_checkpoint(tmp_path, case, cut):
+    """Each process checkpoints its strip (nothing of the whole specimen); the restarted
+    run continues on strips and gives the uninterrupted run's records and events. Not bit
+    for bit as serially: MUMPS on two processes is not bit-reproducible from one run to the
+    next (seen here: one of eight uninterrupted runs differed from the others by 3e-17 in F),
+    so the check is the serial-vs-MPI one: 1e-10 of each column's scale (the event
+    scheme's event loads within its root tolerance), the same events."""
+    sets = CASES[case] + (["load.increments=40", "specimen.nx=12", "specimen.ny=14"] if case == "relaxed-stress"
+                          else [])
+    script = tmp_path / "cp.py"
+    script.write_text(CHECKPOINT_SCRIPT)
+    p = subprocess.run(["mpiexec", "-n", "2", sys.executable, str(script), str(tmp_path / "run"), str(cut), *sets],
+                       capture_output=True, text=True, env=ENV, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    kind, outcome, files = p.stdout.split(" ", 2)
+    assert kind == "StripRun" and outcome == "completed"
+    # rank 0's manifest and one piece per process, of one generation
+    assert eval(files) == ["checkpoint.npz", f"checkpoint_p0_{cut_state(tmp_path / 'run'):09d}.npz",
+                           f"checkpoint_p1_{cut_state(tmp_path / 'run'):09d}.npz"]
+    full, again = np.load(tmp_path / "run" / "full.npz"), np.load(tmp_path / "run" / "again.npz")
+    assert len(full["r.state"]) == len(again["r.state"]) > cut and full["r.detachments"][-1] > 0
+    for k in full.files:
+        x, y = full[k], again[k]
+        if k == "r.newton_its":
+            assert np.abs(x - y).max() <= 1, k
+        elif x.dtype.kind == "f":
+            assert np.abs(x - y).max() <= TOLERANCE.get(case, 1e-10) * (np.abs(x).max() or 1.0), k
+        else:
+            assert np.array_equal(x, y), k
+
+
+def cut_state(run_dir):
+    """The number of recorded states the checkpoint of ``run_dir`` was taken at."""
+    return int(np.load(run_dir / "checkpoint.npz")["generation"])
+
+
+def test_a_killed_run_on_strips_restarts_from_the_command_line(tmp_path):
+    """``mpiexec -n 2 ncdtruss run --checkpoint-every 10``, killed (SIGKILL of rank 0, right
+    after the checkpoint of increment 30), leaves records up to that checkpoint with every
+    process's events; ``mpiexec -n 2 ncdtruss run --restart`` finishes it with the
+    uninterrupted run's records and events, and removes the checkpoint's pieces. The
+    checkpoint names its number of processes: a restart on another number is refused."""
+    from test_checkpoint import KILL_CHILD
+
+    sets = ["--set", "scheme.name=relaxed", "--set", "load.increments=40", "--set", "specimen.nx=12",
+            "--set", "specimen.ny=14"]
+    ref, cut = tmp_path / "ref", tmp_path / "cut"
+    run = [sys.executable, "-m", "ncdtruss", "run", "-q"]
+    mpi = ["mpiexec", "-n", "2"]
+    assert subprocess.run(mpi + run + sets + ["-o", str(ref)], env=ENV, capture_output=True).returncode == 0
+    p = subprocess.run(mpi + [sys.executable, "-c", KILL_CHILD, "30", "run", "-q", *sets, "-o", str(cut),
+                              "--checkpoint-every", "10"], env=ENV, capture_output=True, text=True, timeout=600)
+    assert p.returncode != 0
+    assert sorted(f.name for f in cut.glob("checkpoint*")) == ["checkpoint.npz", f"checkpoint_p0_{cut_state(cut):09d}.npz",
+                                                              f"checkpoint_p1_{cut_state(cut):09d}.npz"]
+    part, full = read_records(str(cut)), read_records(str(ref))
+    n = len(part["state"])
+    assert 0 < n < len(full["state"]) and n == cut_state(cut)
+    ev_part, ev_full = read_table(str(cut / "events.csv")), read_table(str(ref / "events.csv"))
+    m = len(ev_part["state"])
+    assert m > 0 and np.array_equal(np.asarray(ev_part["i"]), np.asarray(ev_full["i"])[:m])   # both ranks' events
+    assert int(np.asarray(ev_full["state"])[m]) >= n                         # ... all of them up to the cut
+    bad = subprocess.run(run + ["--restart", str(cut)], env=ENV, capture_output=True, text=True)
+    assert bad.returncode != 0 and "mpiexec -n 2" in bad.stderr, bad.stderr[-500:]
+    p = subprocess.run(mpi + run + ["--restart", str(cut)], env=ENV, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    a, b = read_records(str(ref)), read_records(str(cut))
+    assert len(a["state"]) == len(b["state"])
+    for k in a:
+        x, y = np.asarray(a[k]), np.asarray(b[k])
+        if k == "newton_its":
+            assert np.abs(x - y).max() <= 1, k
+        elif x.dtype.kind == "f":
+            assert np.abs(x - y).max() <= 1e-10 * (np.abs(x).max() or 1.0), k
+        else:
+            assert np.array_equal(x, y), k
+    eb = read_table(str(cut / "events.csv"))
+    for k in ("state", "kind", "i", "j", "shift"):
+        assert np.array_equal(np.asarray(ev_full[k]), np.asarray(eb[k])), k
+    assert not list(cut.glob("checkpoint*"))      # the run is over

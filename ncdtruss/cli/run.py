@@ -136,14 +136,15 @@ def main(args, petsc_args):
     cfg = _config(args)
     outdir = cfg.output.dir
     PETSc = init_petsc(petsc_args)
-    from ..io.checkpoint import CHECKPOINT, restore
+    from ..io.checkpoint import CHECKPOINT, RunWriter, remove_pieces, restore
     from ..io.files import write_records
     from ..outcomes import INTERRUPTED
     from ..execute import execute, make_run
 
-    # under mpiexec the specimen is distributed over the processes (ncdtruss.distributed);
-    # rank 0 alone writes files and prints, but for the time series' VTU pieces, which
-    # every rank writes (its own particles: ncdtruss.io.series)
+    # under mpiexec the specimen is distributed over the processes (on strips,
+    # ncdtruss.strip_run; else replicated, ncdtruss.distributed); rank 0 alone writes the
+    # records and prints, but for the time series' pieces, which every rank writes (its own
+    # particles: ncdtruss.io.series), and on strips each rank's checkpoint piece
     from ..io.series import observers_for
 
     world = PETSc.COMM_WORLD
@@ -151,7 +152,11 @@ def main(args, petsc_args):
     root = world.getRank() == 0
     check_output_dir(outdir, args)
     check_options()
-    observers = make_observers(cfg, args) if root else observers_for(cfg, outdir)
+    # (the other ranks' run writers act only for a run on strips: its checkpoint and
+    # periodic writes are collective)
+    observers = make_observers(cfg, args) if root else \
+        [RunWriter(outdir, cfg, cfg.output.checkpoint_every, cfg.output.flush_seconds, root=False)] + \
+        observers_for(cfg, outdir)
     run = restore(args.restart, observers, comm=comm) if args.restart else make_run(cfg, observers, comm, outdir=outdir)
     if root and not args.quiet:
         _say_series_size(cfg, run)
@@ -170,6 +175,7 @@ def main(args, petsc_args):
         cp = os.path.join(outdir, CHECKPOINT)
         if result.outcome != INTERRUPTED and os.path.exists(cp):
             os.unlink(cp)  # the run is over: its records are complete
+            remove_pieces(outdir)
         if not args.quiet:
             print(format_summary(result.summary, outdir, time.perf_counter() - t0))
         if petsc_args:
