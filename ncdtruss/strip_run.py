@@ -205,14 +205,55 @@ class StripStrainControl(StrainControl):
 
 
 def strip_specimen(cfg, mpi, radius) -> StripView:
-    """This process's strip of the generated specimen of ``cfg``."""
+    """This process's strip of the specimen of ``cfg``: generated, or read from
+    ``specimen.positions`` (:func:`read_strip`)."""
     s = cfg.specimen
+    if s.positions:
+        return read_strip(cfg, mpi, radius)
     halo = halo_rows(radius * REACH, s.ay, s.disorder)
     layout = Layout(s.nx, s.ny, mpi.Get_size(), mpi.Get_rank(), halo)
     dmin = s.min_distance * min(s.ax, s.ay)
     seed = specimen_seed(s.seed, s.index)
     pos, cell = generate_local(layout, s.disorder, seed, s.ax, s.ay, dmin, comm=mpi)
     return StripView(layout, mpi, pos, cell, s.ax, s.ay, s.nx * s.ax)
+
+
+def read_strip(cfg, mpi, radius) -> StripView:
+    """This process's strip of the specimen in the positions file ``specimen.positions``:
+    rank 0 reads and checks the file (:func:`~ncdtruss.specimen.read_positions`, every
+    error named there is raised on every process) and sends each process its rows, owned
+    and ghosts, then drops the whole. The particles of a file may lie anywhere in their
+    cells: the ghost rows are those of disorder 1."""
+    from .errors import InputError
+    from .specimen import read_positions
+
+    s = cfg.specimen
+    rank, size = mpi.Get_rank(), mpi.Get_size()
+    whole, said = None, None
+    if rank == 0:
+        try:
+            whole = read_positions(s.positions, None, None, s.ax, s.ay, s.min_distance * min(s.ax, s.ay))
+            said = (whole.nx, whole.ny)
+        except InputError as e:
+            said = str(e)
+    said = mpi.bcast(said, root=0)
+    if isinstance(said, str):
+        raise InputError(said)
+    nx, ny = said
+    halo = halo_rows(radius * REACH, s.ay, 1.0)
+    layout = Layout(nx, ny, size, rank, halo)
+    if rank == 0:
+        for r in range(1, size):
+            lay = Layout(nx, ny, size, r, halo)
+            mpi.Send(np.ascontiguousarray(whole.positions[lay.g0:lay.g1]), dest=r, tag=93)
+            mpi.Send(np.ascontiguousarray(whole.cell[lay.g0:lay.g1], np.int64), dest=r, tag=94)
+        pos, cell = whole.positions[layout.g0:layout.g1].copy(), whole.cell[layout.g0:layout.g1].astype(np.int64)
+        del whole
+    else:
+        pos, cell = np.empty((layout.n, 2)), np.empty((layout.n, 2), np.int64)
+        mpi.Recv(pos, source=0, tag=93)
+        mpi.Recv(cell, source=0, tag=94)
+    return StripView(layout, mpi, pos, cell, s.ax, s.ay, nx * s.ax)
 
 
 class StripRun(Run):
@@ -558,6 +599,6 @@ def strip_moduli(run, topology=None):
 
 def strip_run_possible(cfg) -> str:
     """Why a run under MPI cannot go on strips (the replicated path is taken then), or ''."""
-    if cfg.specimen.network or cfg.specimen.positions:
-        return "the specimen is read from a file"
+    if cfg.specimen.network:
+        return "the specimen is a network read from a file"
     return ""

@@ -47,13 +47,9 @@ CASES = {
 TOLERANCE = {"event-stress": 1e-8, "event-strain": 1e-8}
 
 
-@pytest.mark.parametrize("case", sorted(CASES))
-def test_two_ranks_give_the_serial_records(tmp_path, case):
-    sets = CASES[case]
-    _run(tmp_path / "serial", sets)
-    p = _run(tmp_path / "mpi", sets, ranks=2)
-    assert p.stdout == ""  # -q, and no rank prints anything else
-    a, b = read_records(str(tmp_path / "serial")), read_records(str(tmp_path / "mpi"))
+def assert_same_records(a, b, tol=1e-10):
+    """Records (column -> array) equal to ``tol`` of each float column's scale, integers
+    exactly, Newton's iteration counts within one."""
     assert len(a["state"]) == len(b["state"]) > 10
     for k in a:
         x, y = np.asarray(a[k]), np.asarray(b[k])
@@ -63,14 +59,28 @@ def test_two_ranks_give_the_serial_records(tmp_path, case):
             assert np.abs(x - y).max() <= 1 and abs(int(x.sum()) - int(y.sum())) <= 0.02 * x.sum(), k
         elif x.dtype.kind == "f":
             scale = np.abs(x).max() or 1.0
-            assert np.abs(x - y).max() <= TOLERANCE.get(case, 1e-10) * scale, (k, np.abs(x - y).max() / scale)
+            assert np.abs(x - y).max() <= tol * scale, (k, np.abs(x - y).max() / scale)
         else:
             assert np.array_equal(x, y), k
-    ea, eb = read_table(str(tmp_path / "serial" / "events.csv")), read_table(str(tmp_path / "mpi" / "events.csv"))
-    # the same events in the same order (on strips each process logs its own bonds; the
-    # logs merged by update and serial bond order)
+
+
+def assert_same_events(dir_a, dir_b):
+    """The same events in the same order (on strips each process logs its own bonds; the
+    logs merged by update and serial bond order)."""
+    ea, eb = read_table(str(dir_a / "events.csv")), read_table(str(dir_b / "events.csv"))
     for k in ("state", "kind", "i", "j", "shift"):
         assert np.array_equal(np.asarray(ea[k]), np.asarray(eb[k])), k
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_two_ranks_give_the_serial_records(tmp_path, case):
+    sets = CASES[case]
+    _run(tmp_path / "serial", sets)
+    p = _run(tmp_path / "mpi", sets, ranks=2)
+    assert p.stdout == ""  # -q, and no rank prints anything else
+    assert_same_records(read_records(str(tmp_path / "serial")), read_records(str(tmp_path / "mpi")),
+                        TOLERANCE.get(case, 1e-10))
+    assert_same_events(tmp_path / "serial", tmp_path / "mpi")
     sa, sb = read_summary(str(tmp_path / "serial")), read_summary(str(tmp_path / "mpi"))
     assert sa["processes"] == 1 and sb["processes"] == 2
     assert sb["distribution"] == "strips"     # (nothing replicated: ncdtruss.strip_run)
@@ -273,14 +283,13 @@ def test_a_run_on_strips_restarts_from_its_checkpoint(tmp_path, case, cut):
                            f"checkpoint_p1_{cut_state(tmp_path / 'run'):09d}.npz"]
     full, again = np.load(tmp_path / "run" / "full.npz"), np.load(tmp_path / "run" / "again.npz")
     assert len(full["r.state"]) == len(again["r.state"]) > cut and full["r.detachments"][-1] > 0
+    assert_same_records({k[2:]: full[k] for k in full.files if k.startswith("r.")},
+                        {k[2:]: again[k] for k in full.files if k.startswith("r.")}, TOLERANCE.get(case, 1e-10))
     for k in full.files:
-        x, y = full[k], again[k]
-        if k == "r.newton_its":
-            assert np.abs(x - y).max() <= 1, k
-        elif x.dtype.kind == "f":
-            assert np.abs(x - y).max() <= TOLERANCE.get(case, 1e-10) * (np.abs(x).max() or 1.0), k
-        else:
-            assert np.array_equal(x, y), k
+        if k.startswith("e.") and full[k].dtype.kind != "f":
+            assert np.array_equal(full[k], again[k]), k        # the same events; their loads as the records'
+        elif k.startswith("e."):
+            assert np.abs(full[k] - again[k]).max() <= TOLERANCE.get(case, 1e-10) * (np.abs(full[k]).max() or 1.0), k
 
 
 def cut_state(run_dir):
@@ -318,17 +327,34 @@ def test_a_killed_run_on_strips_restarts_from_the_command_line(tmp_path):
     assert bad.returncode != 0 and "mpiexec -n 2" in bad.stderr, bad.stderr[-500:]
     p = subprocess.run(mpi + run + ["--restart", str(cut)], env=ENV, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-2000:]
-    a, b = read_records(str(ref)), read_records(str(cut))
-    assert len(a["state"]) == len(b["state"])
-    for k in a:
-        x, y = np.asarray(a[k]), np.asarray(b[k])
-        if k == "newton_its":
-            assert np.abs(x - y).max() <= 1, k
-        elif x.dtype.kind == "f":
-            assert np.abs(x - y).max() <= 1e-10 * (np.abs(x).max() or 1.0), k
-        else:
-            assert np.array_equal(x, y), k
-    eb = read_table(str(cut / "events.csv"))
-    for k in ("state", "kind", "i", "j", "shift"):
-        assert np.array_equal(np.asarray(ev_full[k]), np.asarray(eb[k])), k
+    assert_same_records(read_records(str(ref)), read_records(str(cut)))
+    assert_same_events(ref, cut)
     assert not list(cut.glob("checkpoint*"))      # the run is over
+
+
+def test_a_positions_file_runs_on_strips(tmp_path):
+    """A specimen read from a positions file goes on strips too: rank 0 reads it and sends
+    each process its rows (a shuffled file: the particles are put in row order as
+    serially); the records and events are the serial run's from the same file."""
+    from ncdtruss.config import load
+    from ncdtruss.driver import make_specimen
+
+    xy = make_specimen(load(None, ["specimen.nx=10", "specimen.ny=12", "specimen.disorder=0.5",
+                                       "specimen.seed=4"]).validate()).positions
+    xy = xy[np.random.default_rng(3).permutation(len(xy))]
+    np.savetxt(tmp_path / "shuffled.csv", xy, delimiter=",", header="x,y", comments="", fmt="%.17g")
+    sets = [f"specimen.positions={tmp_path / 'shuffled.csv'}", "scheme.name=relaxed", "load.increments=30"]
+    _run(tmp_path / "serial", sets)
+    _run(tmp_path / "mpi", sets, ranks=2)
+    assert read_summary(str(tmp_path / "mpi"))["distribution"] == "strips"
+    assert read_summary(str(tmp_path / "serial"))["detachments"] > 0
+    assert_same_records(read_records(str(tmp_path / "serial")), read_records(str(tmp_path / "mpi")))
+    assert_same_events(tmp_path / "serial", tmp_path / "mpi")
+    with open(tmp_path / "serial" / "positions.csv") as fa, open(tmp_path / "mpi" / "positions.csv") as fb:
+        assert fa.read() == fb.read()
+    # an error in the file is every process's, named once
+    (tmp_path / "bad.csv").write_text("x,y\n0.5,0.5\n0.5,nan\n")
+    cmd = ["mpiexec", "-n", "2", sys.executable, "-m", "ncdtruss", "run", "-q", "-o", str(tmp_path / "bad"),
+           "--set", f"specimen.positions={tmp_path / 'bad.csv'}"]
+    p = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=120)
+    assert p.returncode != 0 and "line 3" in p.stderr and "not a finite number" in p.stderr, p.stderr[-1000:]
