@@ -18,6 +18,11 @@ import numpy as np
 from ._petsc import get_petsc, has_coo
 
 
+# entries summed per pass of Pattern.assemble (8 MB of weights): a chunk costs one
+# bincount, and at 10^6 particles (5.7e7 entries) the passes are 55
+CHUNK = 1 << 20
+
+
 def index_dtype(bound: int):
     """The integer type for indices below ``bound``: int32 (half the memory of the maps
     that scale with the bonds) unless they could overflow it."""
@@ -30,6 +35,8 @@ class Pattern:
     edof  : (b, 5) int64 element DOFs (x_I, y_I, x_J, y_J, L), −1 where fixed
     extra : (k, 2) int64 further (row, col) entries (load coupling), may be empty
     """
+
+    sorted = False      # the entries are in slot order (after component_map)
 
     def __init__(self, edof: np.ndarray, ndof: int, extra=None):
         self.ndof = int(ndof)
@@ -113,6 +120,14 @@ class Pattern:
         Jacobian needs (b, 3) numbers per bond instead of the (b, 5, 5) tangents."""
         from .element import TANGENT_COMPONENT, TANGENT_POWER, TANGENT_SIGN
 
+        # the entries in slot order, stably (each slot's entries in their order: every CSR
+        # value is the same sum in the same order, bit for bit), so that assemble can go by
+        # chunks of whole slots
+        order = np.argsort(self.slot, kind="stable")
+        self.slot = self.slot[order]
+        self.valid = self.valid[order]
+        self.sorted = True
+        del order
         # (small integer types throughout: the maps have ~55 entries per particle)
         row, e = np.divmod(self.valid.astype(index_dtype(3 * (len(self.edof) + 1)), copy=False), 25)
         e = e.astype(np.int8)
@@ -136,9 +151,13 @@ class Pattern:
     def assemble_components(self, k, take, coef, extra_values=None, diag_shift=0.0) -> np.ndarray:
         """CSR values from the stiffness components ``k`` (b, 3) of the bonds and a
         :meth:`component_map`: the same numbers as :meth:`values` of their tangents."""
-        w = k.reshape(-1).take(take)
-        w *= coef
-        return self.assemble(w, extra_values, diag_shift)
+        flat = k.reshape(-1)
+
+        def weights(a, z):
+            w = flat.take(take[a:z])
+            w *= coef[a:z]
+            return w
+        return self.assemble(weights, extra_values, diag_shift)
 
     def values(self, ke: np.ndarray, extra_values=None, diag_shift=0.0) -> np.ndarray:
         """CSR value array from element tangents ``ke`` (b, 5, 5)."""
@@ -146,8 +165,30 @@ class Pattern:
 
     def assemble(self, weights, extra_values=None, diag_shift=0.0) -> np.ndarray:
         """CSR value array from the values of the element entries that land in the
-        matrix (``weights``, one per entry of ``valid``, in its order)."""
-        data = np.bincount(self.slot, weights=weights, minlength=self.nnz)
+        matrix (``weights``, one per entry of ``valid``, in its order; or a function
+        ``weights(a, z)`` of the entries [a, z)).
+
+        After :meth:`component_map` the entries are in slot order, and a large pattern is
+        summed by chunks of :data:`CHUNK` entries cut between slots: every value is the
+        same sum as in one pass, and the pass holds a chunk's weights and indices instead of
+        every entry's (at 10^6 particles 0.9 KB per particle less at the peak)."""
+        n = len(self.slot)
+        if not callable(weights):
+            w = weights
+            weights = lambda a, z: w[a:z]                      # noqa: E731
+        if n <= CHUNK or not self.sorted:
+            return self._finish(np.bincount(self.slot, weights=weights(0, n), minlength=self.nnz),
+                                extra_values, diag_shift)
+        data = np.zeros(self.nnz)
+        slot, a = self.slot, 0
+        while a < n:
+            z = n if a + CHUNK >= n else int(np.searchsorted(slot, slot[a + CHUNK]))
+            s0, s1 = int(slot[a]), int(slot[z - 1]) + 1
+            data[s0:s1] = np.bincount(slot[a:z] - slot.dtype.type(s0), weights=weights(a, z), minlength=s1 - s0)
+            a = z
+        return self._finish(data, extra_values, diag_shift)
+
+    def _finish(self, data, extra_values, diag_shift):
         if extra_values is not None and len(self.extra_slot):
             data += np.bincount(self.extra_slot, weights=extra_values, minlength=self.nnz)
         if diag_shift:

@@ -45,6 +45,40 @@ def test_graph_pattern_gives_the_matrix_of_the_entry_sort(control):
     assert np.array_equal(p.to_scipy(np.ones(p.nnz)).diagonal(), np.ones(p.ndof))  # diagonal present
 
 
+@pytest.mark.parametrize("control", ["stress", "strain"])
+def test_the_jacobian_summed_by_chunks_is_the_one_pass_sum(control, monkeypatch):
+    """A large pattern's values are summed by chunks of whole slots (Pattern.assemble):
+    with chunks of 97 entries (cut mid-slot, then moved to the slot's start) the values
+    are the one-pass bincount's bit for bit, and so is the residual's Newton step."""
+    import ncdtruss.assembly as assembly
+
+    sp, (problem, solver) = _equilibrium(12, control, linear="lu")
+    p = problem.pattern
+    assert p.sorted and np.all(np.diff(p.slot) >= 0) and len(p.slot) > 50 * 97
+    q = problem.pack(sp.positions, sp.period0) * (1 + 1e-3 * np.random.default_rng(5).standard_normal(problem.ndof))
+    one = problem.jacobian_values(q, -0.01)
+    calls = []
+    bincount = np.bincount
+    monkeypatch.setattr(assembly, "CHUNK", 97)
+    monkeypatch.setattr(assembly.np, "bincount", lambda *a, **k: calls.append(1) or bincount(*a, **k))
+    chunked = problem.jacobian_values(q, -0.01)
+    monkeypatch.undo()
+    assert len(calls) > 50                       # it did go by chunks
+    assert np.array_equal(one, chunked)
+    # and the sums are the element tangents' (the plain scatter of every (5, 5) entry)
+    ke, extra = problem.tangents(q, -0.01)
+    ref = np.zeros(p.nnz)
+    rows = np.repeat(np.arange(p.ndof), np.diff(p.indptr))
+    where = {(int(r), int(c)): k for k, (r, c) in enumerate(zip(rows, p.cols))}
+    ed = problem.edof
+    for b in range(len(ed)):
+        for a in range(5):
+            for c in range(5):
+                if ed[b, a] >= 0 and ed[b, c] >= 0:
+                    ref[where[(int(ed[b, a]), int(ed[b, c]))]] += ke[b, a, c]
+    assert np.allclose(chunked - p._finish(np.zeros(p.nnz), extra, 0.0), ref, rtol=1e-12, atol=1e-12)
+
+
 @settings(max_examples=25, deadline=None, derandomize=True)
 @given(seed=st.integers(0, 10_000), steps=st.integers(1, 12), amp=st.floats(0.005, 0.2),
        dl=st.floats(-0.05, 0.05))
