@@ -21,7 +21,7 @@ help:
 	@echo "make demo      run the default specimen (output/demo/)"
 	@echo "make test      run the test suite (< 10 min)"
 	@echo "make test-slow run the long convergence studies too"
-	@echo "make test-paraview  write a series of the demo, open it in ParaView with every reader and check it (~1 min)"
+	@echo "make test-paraview  write a series of the demo (serially and on 2 MPI processes), open it in ParaView with every reader and check it (~2 min)"
 	@echo "make stress    fuzz 2 x NCD_FUZZ_EXAMPLES (1000) random specimens, 1-3 hours here, and print the summary"
 	@echo "make paper     regenerate the paper's Figs 5-8 and docs/results.md (200 specimens per lambda)"
 	@echo "make bench     speed and scale benchmarks: profile, throughput, scaling to 10^6 particles (~1 h)"
@@ -52,6 +52,13 @@ test-paraview: setup
 	rm -rf $(PV_DIR)
 	$(VENV)/bin/ncdtruss run --write vtu,xdmf --set load.increments=20 --no-progress -o $(PV_DIR)
 	xvfb-run -a pvpython tests/paraview/check_series.py $(PV_DIR)
+	@if command -v mpiexec >/dev/null; then \
+	    rm -rf $(PV_DIR)_mpi; \
+	    echo "the same on 2 MPI processes (strips: every state in pieces)"; \
+	    OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1 \
+	        mpiexec -n 2 $(VENV)/bin/ncdtruss run --write vtu,xdmf --set load.increments=20 --no-progress \
+	        -o $(PV_DIR)_mpi && xvfb-run -a pvpython tests/paraview/check_series.py --pieces $(PV_DIR)_mpi; \
+	else echo "no mpiexec: the MPI series check is skipped"; fi
 
 paper: setup
 	$(VENV)/bin/ncdtruss paper --jobs 2 --docs -o output/paper

@@ -33,6 +33,12 @@ What is checked (docs/visualization.md describes the layout and every step used 
   back the same representation, a *Pass Arrays* filter gives a second one;
 * a screenshot (PNG) of one state during yield.
 
+With ``--pieces`` the series is an MPI run's on strips (``mpiexec -n P ncdtruss run
+--write vtu,xdmf``): every state in pieces, one per process. The readers' checks count
+each point once, where its piece owns it (``vtkGhostType`` 0, by ``global_point_id``);
+the filters run on the XDMF (Xdmf3ReaderT), as a *Threshold* on the ``.pvtu`` pieces
+crashes ParaView 5.11 (docs/visualization.md).
+
 Prints a table of the checks and exits 1 on any failure, naming reader, state and check.
 """
 import argparse
@@ -106,9 +112,15 @@ def close(a, b, rel):
     return abs(a - b) <= rel * max(1.0, abs(a), abs(b))
 
 
+# --pieces: a series an MPI run on strips wrote (each state in pieces, one per process;
+# a point another piece owns is a copy with vtkGhostType = 1)
+PIECES = False
+
+
 def output(proxy, t):
     """The proxy's data at time t: the single vtkUnstructuredGrid / vtkTable / ... (a
-    composite output must hold exactly one leaf)."""
+    composite output must hold exactly one leaf; with --pieces its leaves, the pieces,
+    appended into one grid)."""
     proxy.UpdatePipeline(t)
     obj = proxy.GetClientSideObject().GetOutputDataObject(0)
     if obj.IsA("vtkCompositeDataSet"):
@@ -118,6 +130,19 @@ def output(proxy, t):
         while not it.IsDoneWithTraversal():
             leaves.append(it.GetCurrentDataObject())
             it.GoToNextItem()
+        full = [x for x in leaves if x.GetNumberOfPoints()]   # (an empty piece, e.g. of a Threshold, may lack arrays)
+        if PIECES and len(full) <= 1:
+            return (full or leaves)[0]
+        if PIECES and len(leaves) > 1:
+            from vtkmodules.vtkFiltersCore import vtkAppendFilter
+
+            app = vtkAppendFilter()
+            for leaf in full or leaves[:1]:
+                app.AddInputData(leaf)
+            app.Update()
+            grid = app.GetOutput()
+            grid.GetFieldData().ShallowCopy(leaves[0].GetFieldData())
+            return grid
         if len(leaves) != 1:
             raise RuntimeError(f"composite output with {len(leaves)} blocks, expected 1")
         obj = leaves[0]
@@ -171,14 +196,26 @@ def check_state(rep, name, grid, t, rec, n):
     distinct = len(set(zip(bi, bj, bs)))
     if distinct != bonds:
         rep.fail(name, s, "distinct (bond_i, bond_j, bond_shift)", f"{distinct} != {bonds} bonds")
-    if np_ < n or np_ != n + 2 * m:
-        rep.fail(name, s, "points", f"{np_} points, expected {n} particles + 2 x {m} ghosts")
+    ghost = values(pd, "ghost")
+    if PIECES:
+        # each point once where its piece owns it; particles (global id < n) have ghost 0
+        dup, gid = values(pd, "vtkGhostType"), values(pd, "global_point_id")
+        if dup is None or gid is None:
+            rep.fail(name, s, "pieces", "no vtkGhostType / global_point_id: not a series in pieces")
+            return None
+        own = [k for k in range(np_) if dup[k] == 0]
+        if sorted(int(gid[k]) for k in own) != list(range(n + 2 * m)):
+            rep.fail(name, s, "points", f"{len(own)} owned points, expected {n} particles + 2 x {m} ghosts once each")
+        if any((int(gid[k]) < n) != (ghost[k] == 0) for k in own):
+            rep.fail(name, s, "ghost", "points with global id < n must have ghost = 0, the others +-1")
+    else:
+        if np_ < n or np_ != n + 2 * m:
+            rep.fail(name, s, "points", f"{np_} points, expected {n} particles + 2 x {m} ghosts")
+        if any(g != 0 for g in ghost[:n]) or any(g == 0 for g in ghost[n:]):
+            rep.fail(name, s, "ghost", "the first n points must have ghost = 0, the others +-1")
     two = sum(1 for k in range(nc) if grid.GetCell(k).GetNumberOfPoints() != 2)
     if two:
         rep.fail(name, s, "cells are segments", f"{two} cells without exactly 2 points")
-    ghost = values(pd, "ghost")
-    if any(g != 0 for g in ghost[:n]) or any(g == 0 for g in ghost[n:]):
-        rep.fail(name, s, "ghost", "the first n points must have ghost = 0, the others +-1")
     st = field(grid, "state")
     if st is None or int(round(st)) != s or abs(t - s) > 1e-12:
         rep.fail(name, s, "field data state = time", f"state {st} at time {t}")
@@ -231,7 +268,10 @@ def check_readers(rep, run_dir, records, n):
 # -- 2. the filters of docs/visualization.md -------------------------------------------------------
 
 def check_filters(rep, run_dir, records, n, seams):
-    r = PVDReader(FileName=os.path.join(run_dir, "network.pvd"))
+    if PIECES:   # (a Threshold on the .pvtu pieces crashes ParaView 5.11: docs/visualization.md)
+        r = Xdmf3ReaderT(FileName=[os.path.join(run_dir, "network.xdmf")])
+    else:
+        r = PVDReader(FileName=os.path.join(run_dir, "network.pvd"))
     ts = list(r.TimestepValues)
     x0 = positions(run_dir)
 
@@ -266,7 +306,8 @@ def check_filters(rep, run_dir, records, n, seams):
             born = int(rec["attachments"]) - int(records[prev]["attachments"])
             g = output(att, t)
             cd = g.GetCellData()
-            got = len(set(zip(values(cd, "bond_i"), values(cd, "bond_j"), values(cd, "bond_shift"))))
+            got = len(set(zip(values(cd, "bond_i"), values(cd, "bond_j"), values(cd, "bond_shift")))) \
+                if g.GetNumberOfCells() else 0
             if got > born or (got != born and prev == states[k - 1]):
                 rep.fail("Threshold attached 1..1", s, "attached bonds",
                          f"{got} distinct bonds, records.csv counts {born} attachments since state {prev}")
@@ -283,13 +324,20 @@ def check_filters(rep, run_dir, records, n, seams):
         strip.ClipType.Origin = [L, 0, 0]
         g = output(strip, t)
         b = g.GetBounds()
-        if (g.GetNumberOfCells() < want or b[0] < -1e-9 or b[1] > L + 1e-9
+        # (a Clip of the XDMF readers' output cuts within ~3e-8 of the plane, serial series
+        # too: checked by hand; the .pvd's within 1e-9)
+        tol = 1e-7 if PIECES else 1e-9
+        if (g.GetNumberOfCells() < want or b[0] < -tol or b[1] > L + tol
                 or g.GetCellData().GetArray("axial_force") is None):
             rep.fail("Clip x = 0, x = L", s, "strip", f"{g.GetNumberOfCells()} cells, x in [{b[0]}, {b[1]}], L = {L}")
         fails["clip"] += len(rep.failures) - before
         before = len(rep.failures)
         g = output(warp, t)
-        err = max(max(abs(g.GetPoint(i)[0] - x0[i][0]), abs(g.GetPoint(i)[1] - x0[i][1])) for i in range(n))
+        at = range(n)
+        if PIECES:     # each particle where its piece owns it
+            dup, gid = values(g.GetPointData(), "vtkGhostType"), values(g.GetPointData(), "global_point_id")
+            at = {int(gid[k]): k for k in range(g.GetNumberOfPoints()) if dup[k] == 0 and gid[k] < n}
+        err = max(max(abs(g.GetPoint(at[i])[0] - x0[i][0]), abs(g.GetPoint(at[i])[1] - x0[i][1])) for i in range(n))
         if err > 1e-9:
             rep.fail("Warp By Vector displacement x -1", s, "x - u = x0", f"max |x - u - x0| = {err:.3g}")
         fails["warp"] += len(rep.failures) - before
@@ -477,7 +525,11 @@ def main():
     ap.add_argument("run_dir", help="a run directory written with ncdtruss run --write vtu,xdmf")
     ap.add_argument("--png", help="screenshot path (default RUN_DIR/paraview_state_SSSSSS.png)")
     ap.add_argument("--state", type=int, help="state of the screenshot (default: one during yield)")
+    ap.add_argument("--pieces", action="store_true",
+                    help="the series of an MPI run on strips (mpiexec -n P ncdtruss run ...): states in pieces")
     args = ap.parse_args()
+    global PIECES
+    PIECES = args.pieces
     rep = Report()
     records = read_records(args.run_dir)
     n = particles(args.run_dir)
