@@ -4,9 +4,12 @@ The sparsity pattern and the scatter map (element entry → CSR slot) are built 
 topology in numpy; each Newton iteration only sums the element values into the CSR
 value array (``numpy.bincount`` on the slot map) and hands it to PETSc:
 
-* ``Mat.setPreallocationCOO`` / ``setValuesCOO`` where petsc4py has them (≥ 3.23.5);
-* otherwise (Debian's 3.18) ``createAIJ(csr=(indptr, indices))`` for the pattern and
-  ``setValuesCSR`` per iteration.
+* on one process a SeqAIJ made on the pattern's own CSR arrays
+  (``createAIJWithArrays``: PETSc reads them, no copy of the matrix), the values written
+  into its array in place;
+* under MPI ``createAIJ(csr=(indptr, indices))`` for this process's rows and
+  ``setValuesCSR`` per iteration (an MPIAIJ keeps its own diagonal and off-diagonal
+  blocks).
 
 Fixed DOFs are eliminated (mapped to −1) and dropped from the pattern; every unknown
 has a diagonal entry so that PETSc's LU never meets a structurally missing pivot.
@@ -15,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._petsc import get_petsc, has_coo
+from ._petsc import get_petsc
 
 
 # entries summed per pass of Pattern.assemble (8 MB of weights): a chunk costs one
@@ -322,29 +325,25 @@ class PetscMatrix:
         self.pattern = pattern
         it = PETSc.IntType
         self._indptr = pattern.indptr.astype(it)
-        self._indices = pattern.cols.astype(it, copy=False)   # (PETSc copies the pattern it is given)
+        self._indices = pattern.cols.astype(it, copy=False)
         n = pattern.ndof
         if local_rows is not None:
             # distributed: local CSR rows, global columns (setValuesCSR adds the row offset)
-            self.use_coo = False
             size = ((int(local_rows), n), (int(local_rows), n))
+            self._data = None
             self.mat = PETSc.Mat().createAIJ(size, csr=(self._indptr, self._indices), comm=comm)
             self.mat.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
             return
-        self.use_coo = has_coo()
-        if self.use_coo:
-            self.mat = PETSc.Mat().create(comm=comm)
-            self.mat.setSizes((n, n))
-            self.mat.setType(PETSc.Mat.Type.AIJ)
-            # copies: PETSc sorts COO index arrays in place
-            self.mat.setPreallocationCOO(pattern.rows.astype(it).copy(), pattern.cols.astype(it).copy())
-        else:
-            self.mat = PETSc.Mat().createAIJ((n, n), csr=(self._indptr, self._indices), comm=comm)
+        # one process: a SeqAIJ on this object's own CSR arrays (PETSc uses them, no copy;
+        # 375 B per particle at paper density), its values written in place
+        self._data = np.zeros(pattern.nnz)
+        self.mat = PETSc.Mat().createAIJWithArrays((n, n), csr=(self._indptr, self._indices, self._data), comm=comm)
         self.mat.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
 
     def set_values(self, data: np.ndarray) -> None:
-        if self.use_coo:
-            self.mat.setValuesCOO(data)
+        if self._data is not None:
+            self._data[:] = data
+            self.mat.stateIncrease()       # (PETSc's solvers see new values)
         else:
             self.mat.setValuesCSR(self._indptr, self._indices, data)
             self.mat.assemble()
