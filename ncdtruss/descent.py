@@ -96,7 +96,7 @@ def _descend(run, st, load):
             mu *= 4.0
             if not math.isfinite(rnorm):
                 raise RunEnded(SOLVER_FAILURE, f"non-finite residual (NaN/Inf) in the descent at load {load:.6g}"
-                                               f"{nonfinite_where(st)}")
+                                               f"{nonfinite_where(st, run)}")
             if rnorm <= floor:  # no step lowers the energy: at the floor
                 mu = 1e-2
                 if not update_bonds(run, st):

@@ -42,7 +42,7 @@ def solve_at(run, st, load) -> bool:
     st.load = saved[2]
     if reason == SNES_DIVERGED_FNORM_NAN and not problem.all_finite(problem.residual(q0, control.sigma(load))):
         raise RunEnded(SOLVER_FAILURE, f"non-finite residual (NaN/Inf) in the state at load {load:.6g}"
-                                       f"{nonfinite_where(st)}")
+                                       f"{nonfinite_where(st, run)}")
     return False
 
 
@@ -58,18 +58,35 @@ def no_load_path(run, st, problem, load):
                             f"{lost} lost its load path to the bottom")
 
 
-def nonfinite_where(st) -> str:
-    """Where a non-finite value comes from, for the failure message."""
-    bad = np.flatnonzero(~np.isfinite(st.x).all(axis=1))
+def nonfinite_where(st, run=None) -> str:
+    """Where a non-finite value comes from, for the failure message. With ``run`` (on
+    strips: collective) the first over every process, named by its global ids."""
+    first = getattr(run, "first_nonfinite", None)
+    bad, bond = first(st) if first is not None else _first_nonfinite(st)
+    if bad is not None:
+        return f": particle {bad} has a non-finite position"
+    if bond is not None:
+        i, j, s, d, d0 = bond
+        return f": bond ({i}, {j}, shift {s}) has length {d:.3g}, rest length {d0:.3g}"
+    return ""
+
+
+def _first_nonfinite(st, particles=None, bonds=None):
+    """(the first particle with a non-finite position, else None; else the first bond of
+    non-positive or non-finite length or rest length as (i, j, shift, d, d0), else None),
+    among ``particles`` / ``bonds`` (masks; None: all)."""
+    ok = np.isfinite(st.x).all(axis=1)
+    bad = np.flatnonzero(~ok if particles is None else ~ok & particles)
     if len(bad):
-        return f": particle {bad[0]} has a non-finite position"
+        return int(bad[0]), None
     b = st.bonds
     _, d, _ = geometry(st.x, st.period, b.i, b.j, b.shift)
-    z = np.flatnonzero(~(d > 0) | ~(b.d0 > 0))
+    wrong = ~(d > 0) | ~(b.d0 > 0)
+    z = np.flatnonzero(wrong if bonds is None else wrong & bonds)
     if len(z):
         k = z[0]
-        return f": bond ({b.i[k]}, {b.j[k]}, shift {b.shift[k]}) has length {d[k]:.3g}, rest length {b.d0[k]:.3g}"
-    return ""
+        return None, (int(b.i[k]), int(b.j[k]), int(b.shift[k]), float(d[k]), float(b.d0[k]))
+    return None, None
 
 
 def update_bonds(run, st) -> bool:

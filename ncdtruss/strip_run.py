@@ -358,6 +358,29 @@ class StripRun(Run):
         first = v.allmin(mine)
         return int(first) if first < v.n_global else -1
 
+    def first_nonfinite(self, st):
+        """:func:`~ncdtruss.stages.nonfinite_where`'s answer over every process
+        (collective): the first owned particle with a non-finite position by global id,
+        else the first owned bond of a bad length by global pair."""
+        from .stages import _first_nonfinite
+
+        v = self.view
+        bad, bond = _first_nonfinite(st, v.owned_mask, v.owned_bonds(st.bonds))
+        g = v.allmin(int(v.global_ids([bad])[0]) if bad is not None else v.n_global)
+        if g < v.n_global:
+            return g, None
+        if bond is not None:
+            i, j = v.global_ids([bond[0], bond[1]])
+            bond = (int(i), int(j)) + bond[2:]
+        key = (bond[0], bond[1], bond[2]) if bond is not None else (v.n_global, v.n_global, 2)
+        first = v.allmin(key)
+        if first[0] >= v.n_global:
+            return None, None
+        # the owner of the first one sends it to all
+        mine = bond if bond is not None and key == first else None
+        found = [x for x in v.mpi.allgather(mine) if x is not None]
+        return None, found[0]
+
     def count_bonds(self, bonds) -> int:
         return int(self.view.allsum(int(self.view.owned_bonds(bonds).sum())))
 

@@ -211,6 +211,31 @@ if world.getRank() == 0:
     assert f"top-row particle {lost} lost its load path" in got[0][0], got
     assert "ghost rows" in got[0][1], got
     print("OK decisions")
+
+# where a non-finite value is, named the same on every process by its global id: a NaN
+# position on the last process only (one of its owned particles), then a bond of zero
+# rest length there
+from ncdtruss.stages import nonfinite_where
+
+st = run.state
+last = world.getRank() == world.getSize() - 1
+own = np.flatnonzero(v.owned_mask)
+if last:
+    st.x[own[5]] = np.nan
+said = mpi.allgather(nonfinite_where(st, run))
+gid = mpi.allreduce(int(v.global_ids(own[5:6])[0]) if last else -1, op=__import__("mpi4py").MPI.MAX)
+assert said[0] == said[1] == f": particle {gid} has a non-finite position", said
+if last:
+    st.x[own[5]] = v.positions[own[5]]
+    k = int(np.flatnonzero(v.owned_bonds(st.bonds))[0])
+    st.bonds.d0[k] = 0.0
+    bi, bj = v.global_ids(st.bonds.i[k:k + 1])[0], v.global_ids(st.bonds.j[k:k + 1])[0]
+said = mpi.allgather(nonfinite_where(st, run))
+assert said[0] == said[1] and ", rest length 0" in said[0], said
+if last:
+    assert said[0].startswith(f": bond ({bi}, {bj}, shift "), said
+if world.getRank() == 0:
+    print("OK where")
 """
 
 
@@ -222,7 +247,7 @@ def test_a_run_on_strips_holds_only_its_strip(tmp_path):
     p = subprocess.run(["mpiexec", "-n", "2", sys.executable, str(script)], capture_output=True, text=True,
                        env=ENV, timeout=600, cwd=str(tmp_path))
     assert p.returncode == 0, p.stderr[-2000:]
-    assert "OK completed strips 600" in p.stdout and "OK decisions" in p.stdout
+    assert "OK completed strips 600" in p.stdout and "OK decisions" in p.stdout and "OK where" in p.stdout
 
 
 CHECKPOINT_SCRIPT = """
