@@ -234,8 +234,8 @@ def read_strip(cfg, mpi, radius) -> StripView:
         try:
             whole = read_positions(s.positions, None, None, s.ax, s.ay, s.min_distance * min(s.ax, s.ay))
             said = (whole.nx, whole.ny)
-        except InputError as e:
-            said = str(e)
+        except (InputError, OSError, ValueError) as e:     # (every process raises it)
+            said = str(e) if isinstance(e, InputError) else f"positions file {s.positions!r}: {e}"
     said = mpi.bcast(said, root=0)
     if isinstance(said, str):
         raise InputError(said)
@@ -431,12 +431,14 @@ class StripRun(Run):
         gs, ms = serial_places(v.mpi, updates[seam], keys[seam], own[seam], self._updates)
         nb, n_loc, m = self.count_bonds(bonds), lay.n, int(seam.sum())
         pid = f.point_ids + lay.g0
-        t = f.point_ids[f.point_ids >= n_loc] - n_loc               # images: of J (t < m), of I
-        pid[f.point_ids >= n_loc] = lay.n_global + np.where(t < m, gs[np.minimum(t, m - 1)],
-                                                            ms + gs[np.maximum(t - m, 0)])
-        b = len(bonds)
-        cid = f.cell_ids
-        f.cell_ids = np.where(cid < b, gb[np.minimum(cid, b - 1)], nb + gs[np.maximum(cid - b, 0)])
+        img = np.flatnonzero(f.point_ids >= n_loc)
+        t = f.point_ids[img] - n_loc                                 # images: of J (t < m), of I
+        pid[img[t < m]] = lay.n_global + gs[t[t < m]]
+        pid[img[t >= m]] = lay.n_global + ms + gs[t[t >= m] - m]
+        b, cid = len(bonds), f.cell_ids
+        f.cell_ids = np.empty_like(cid)
+        f.cell_ids[cid < b] = gb[cid[cid < b]]                       # a bond's cell, then a seam bond's second
+        f.cell_ids[cid >= b] = nb + gs[cid[cid >= b] - b]
         f.point_ids = pid
         for name, data in (("particle_id", f.point_data), ("bond_i", f.cell_data), ("bond_j", f.cell_data)):
             if name in data:
