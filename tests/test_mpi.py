@@ -383,3 +383,28 @@ def test_a_positions_file_runs_on_strips(tmp_path):
            "--set", f"specimen.positions={tmp_path / 'bad.csv'}"]
     p = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=120)
     assert p.returncode != 0 and "line 3" in p.stderr and "not a finite number" in p.stderr, p.stderr[-1000:]
+
+
+def test_every_collective_decision_at_once_on_strips(tmp_path):
+    """The event scheme on strips with a series of every topology change, a checkpoint
+    every 5 increments and the records flushed at every increment: every one of these is
+    decided over both processes (a deadlock otherwise). Records and events are the serial
+    run's, the series has the serial run's states, its last state the serial one, and a
+    finished run keeps no checkpoint."""
+    pytest.importorskip("pyvista")
+    from ncdtruss.io.series import Series
+
+    sets = ["scheme.name=event", "solver.engine=snes", "specimen.ny=12", "output.flush_seconds=0.01"]
+    args = ["--write", "vtu,xdmf", "--topology-changes", "--checkpoint-every", "5"]
+    _run(tmp_path / "serial", sets, args=args)
+    _run(tmp_path / "mpi", sets, ranks=2, args=args)
+    assert_same_records(read_records(str(tmp_path / "serial")), read_records(str(tmp_path / "mpi")),
+                        TOLERANCE["event-stress"])
+    assert_same_events(tmp_path / "serial", tmp_path / "mpi")
+    assert not list((tmp_path / "mpi").glob("checkpoint*"))
+    a, b = Series(str(tmp_path / "serial" / "network.pvd")), Series(str(tmp_path / "mpi" / "network.xdmf"))
+    assert a.states == b.states and len(a.states) > 100
+    x, y = a.read(a.states[-1]), b.read(b.states[-1])
+    assert np.allclose(np.asarray(x.points), np.asarray(y.points), rtol=1e-8, atol=1e-10)
+    for name in ("bond_i", "bond_j", "bond_shift", "born"):
+        assert np.array_equal(np.asarray(x.cell_data[name]), np.asarray(y.cell_data[name])), name
