@@ -33,6 +33,8 @@ examples:
   ncdtruss run --set specimen.network=my_network.msh   # a network of one's own (any meshio format)
   ncdtruss run --checkpoint-every 50 -o out/long  # then: ncdtruss run --restart out/long
   mpiexec -n 2 python -m ncdtruss run --set specimen.nx=300 --set specimen.ny=300
+      # on strips: each process holds its rows, writes its pieces of a series (--write)
+      # and its own checkpoint; restart with the same -n
 """
 
 
