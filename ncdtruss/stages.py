@@ -62,7 +62,7 @@ def nonfinite_where(st, run=None) -> str:
     """Where a non-finite value comes from, for the failure message. With ``run`` (on
     strips: collective) the first over every process, named by its global ids."""
     first = getattr(run, "first_nonfinite", None)
-    bad, bond = first(st) if first is not None else _first_nonfinite(st)
+    bad, bond = first(st) if first is not None else first_nonfinite_of(st)
     if bad is not None:
         return f": particle {bad} has a non-finite position"
     if bond is not None:
@@ -71,7 +71,7 @@ def nonfinite_where(st, run=None) -> str:
     return ""
 
 
-def _first_nonfinite(st, particles=None, bonds=None):
+def first_nonfinite_of(st, particles=None, bonds=None):
     """(the first particle with a non-finite position, else None; else the first bond of
     non-positive or non-finite length or rest length as (i, j, shift, d, d0), else None),
     among ``particles`` / ``bonds`` (masks; None: all)."""

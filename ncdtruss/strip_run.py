@@ -362,10 +362,10 @@ class StripRun(Run):
         """:func:`~ncdtruss.stages.nonfinite_where`'s answer over every process
         (collective): the first owned particle with a non-finite position by global id,
         else the first owned bond of a bad length by global pair."""
-        from .stages import _first_nonfinite
+        from .stages import first_nonfinite_of
 
         v = self.view
-        bad, bond = _first_nonfinite(st, v.owned_mask, v.owned_bonds(st.bonds))
+        bad, bond = first_nonfinite_of(st, v.owned_mask, v.owned_bonds(st.bonds))
         g = v.allmin(int(v.global_ids([bad])[0]) if bad is not None else v.n_global)
         if g < v.n_global:
             return g, None

@@ -98,9 +98,12 @@ class LiveTopology:
                 self._build(st.bonds, st.x, st.period, dm=dm, spare=spare)
             elif pending is not None and pattern_fits(*pending, dm, st.bonds, self.specimen.n):
                 # (a restart where the run would have taken the spare's pattern over: the
-                # same pattern, built anew)
+                # same pattern, built anew; its fallback counted as the spare's would be)
+                st.linear_fallbacks += int(pending[1][2])
                 self._build(st.bonds, st.x, st.period, dm=dm, pattern_keys=pending[0])
             else:
+                if pending is not None:
+                    st.linear_fallbacks += int(pending[1][2])
                 self._build(st.bonds, st.x, st.period, dm=dm, pattern_keys=self._pattern_pairs(st))
             st.pattern_keys = self.problem.pattern_keys
             # the run's first topology starts from the stress-free equilibrium of its bonds
@@ -140,7 +143,6 @@ class LiveTopology:
         its bond set had changed since, note the spare's pattern for the next build."""
         if st.topology_x is None:
             if st.spare_keys is not None:
-                st.linear_fallbacks += int(st.spare_dofs[2])
                 self._pending = (st.spare_keys, st.spare_dofs, st.spare_active, st.spare_free)
             return
         self._build(st.bonds, st.topology_x, st.topology_period, pattern_keys=st.pattern_keys)
@@ -159,9 +161,8 @@ class LiveTopology:
             p, dm = spare[0], spare[0].dm
             st.spare_keys, st.spare_active, st.spare_free = p._pattern_keys, dm.active, dm.free_flat
             st.spare_dofs = np.array([dm.ndof, dm.ldof, int(spare[1].fell_back)], np.int64)
-        elif self._pending is not None and self.problem is None:
-            pass                 # (restored, not built yet: st keeps the checkpoint's)
-        else:
+        elif self._pending is None or self.problem is not None:
+            # (else restored and not built yet: st keeps the checkpoint's)
             st.spare_keys = st.spare_dofs = st.spare_active = st.spare_free = None
 
     def drop(self, st):

@@ -251,7 +251,9 @@ class RunWriter:
         if cp:
             save(run, os.path.join(self.outdir, CHECKPOINT))
         due = self.flush_seconds > 0 and time.monotonic() - self._last >= self.flush_seconds
-        if cp or (run.anyall(due) if strips else due):
+        if strips and self.flush_seconds > 0:
+            due = run.anyall(due)               # (one process's clock decides for all)
+        if cp or due:
             self.flush(run)
 
     def flush(self, run) -> None:
