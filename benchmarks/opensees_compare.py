@@ -231,7 +231,7 @@ def child_ncd(args):
     PETSc = init_petsc([])
     PETSc.Log.begin()
     events = {name: PETSc.Log.Event(name) for name in ("SNESSolve", "KSPSolve", "PCSetUp", "SNESFunctionEval",
-                                                         "SNESJacobianEval")}
+                                                         "SNESJacobianEval", "MatLUFactorSym", "MatCholFctrSym")}
     net = dict(np.load(args.net))
     control, load = str(net["control"]), float(net["load"])
 
@@ -265,7 +265,7 @@ def child_ncd(args):
     cfg = ncd_config(sp.nx, sp.ny, control, load, args.linear, args.increments)
     cfg.specimen.connectivity = 1e-3
     cfg.material.detach_strain = 1.0
-    out = {"snes": [], "linear": [], "callbacks": [], "calls": [], "its": [], "run": [], "other": []}
+    out = {"snes": [], "linear": [], "callbacks": [], "symbolic": [], "calls": [], "its": [], "run": [], "other": []}
     x = period = None
     for rep in range(args.repeats):
         snap = Snap()
@@ -294,6 +294,7 @@ def child_ncd(args):
         out["snes"].append(d["SNESSolve"])
         out["linear"].append(d["PCSetUp"] + d["KSPSolve"])  # factorization / AMG set-up + solves
         out["callbacks"].append(d["SNESFunctionEval"] + d["SNESJacobianEval"])  # residual, Jacobian
+        out["symbolic"].append(d["MatLUFactorSym"] + d["MatCholFctrSym"])       # (0 under gamg)
         out["calls"].append(calls)
         out["its"].append(sum(s["its"] for s in snap.states[1:]))
         out["run"].append(wall)
@@ -609,6 +610,7 @@ def main(argv=None):
     warm_net = os.path.join(args.workdir, "net_warmup.npz")
     build_network(10, 1, args.control, load, warm_net)
     rows, ratios, problems = [], [], []
+    symbolic = {}       # (n, config): ncdtruss's symbolic factorization in the increment, median s
     for n in sizes:
         net_path = os.path.join(args.workdir, f"net_{n}.npz")
         meta = build_network(n, args.seed, args.control, load, net_path)
@@ -633,6 +635,7 @@ def main(argv=None):
                 continue
             r = dict(np.load(out))
             ncd[c] = r
+            symbolic[(n, c)] = median(r["symbolic"].tolist())
             t = median(r["snes"].tolist())
             log(f"  ncdtruss {c:14s} SNESSolve {fmt(t)} s (runs {', '.join(fmt(v) for v in r['snes'])}), "
                 f"its {int(np.median(r['its']))}, calls {int(np.median(r['calls']))}, of which linear "
@@ -760,6 +763,13 @@ def main(argv=None):
                 q = bo[1] / bn[1]
                 print(f"  {n} x {n}: ncdtruss {bn[0]} {bn[1]:.3f} s vs OpenSees {bo[0]} {m} {bo[1]:.3f} s: "
                       f"ratio {q:.2f} ({'meets' if q >= 3 else 'misses'} the goal 3)")
+                sym = symbolic.get((n, bn[0]))
+                if m == "warm" and sym:
+                    # like for like: OpenSees's warm solve has its symbolic factorization done
+                    q2 = bo[1] / (bn[1] - sym)
+                    print(f"  {n} x {n}: ncdtruss {bn[0]} without its symbolic factorization ({sym:.3f} s, done "
+                          f"before OpenSees's warm solve too) {bn[1] - sym:.3f} s vs OpenSees {bo[0]} warm: "
+                          f"ratio {q2:.2f}")
     print("-" * w)
     print("its: Newton iterations (= linear solves) of the increment; s/it: median s / its; ncdtruss's lin s: "
           "PCSetUp + KSPSolve (factorization or AMG set-up, and the solves;")

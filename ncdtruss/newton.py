@@ -50,6 +50,12 @@ SNES_MAX_IT = 50
 # MUMPS 46.7 s and 11.5 GB)
 LU_MAX_DOFS = 4000
 DIRECT_MAX_DOFS = 500000
+# MUMPS factors a symmetric Jacobian (strain control; stress control with L fixed) as
+# LDL^T, and orders it by AMF up to this many unknowns (its analysis 6x faster than the
+# default's, the numeric factorization as fast; above, the default's nested dissection
+# factors 15-25 % faster). One strain-controlled increment at 100^2: 0.12 s against 0.21 s
+# with LU and the default ordering (docs/scaling.md)
+MUMPS_AMF_MAX_DOFS = 100000
 # GAMG's Krylov solve: tight enough that Newton keeps its quadratic rate to its atol
 KSP_RTOL = 1e-9
 KSP_MAX_IT = 1000
@@ -60,6 +66,13 @@ SNES_DIVERGED_LINEAR_SOLVE = -3
 # overrides (0: a new Jacobian at every iteration, plain Newton). The batch engine's lanes
 # use the same rate.
 CHORD_RATE = 0.1
+
+
+def symmetric_jacobian(problem) -> bool:
+    """Whether ``problem``'s Jacobian is symmetric: it is the Hessian of the bonds' energy
+    except under stress control with the period free, where the top row's load (σ times
+    the current width L) adds the column dR_y,top/dL without its transpose."""
+    return problem.control != "stress" or problem.dm.ldof < 0
 
 
 def linear_kind(linear: str, ndof: int, direct_max_dofs: int, processes: int = 1) -> str:
@@ -122,12 +135,32 @@ class KspSetup:
         return {}
 
     def _use_mumps(self, ksp):
-        """MUMPS LU with null-pivot detection (ICNTL(24) = 1; -ncd_mat_mumps_icntl_24 overrides)."""
+        """MUMPS with null-pivot detection (ICNTL(24) = 1): LDL^T (PETSc's Cholesky, MUMPS's
+        symmetric indefinite factorization) when the Jacobian is symmetric, else LU; up to
+        :data:`MUMPS_AMF_MAX_DOFS` unknowns with the AMF ordering (ICNTL(7) = 2). The
+        options -ncd_mat_mumps_icntl_7 and -ncd_mat_mumps_icntl_24 override them, and
+        ``-ncd_pc_type lu -ncd_pc_factor_mat_solver_type mumps`` gives MUMPS's LU."""
         pc = ksp.getPC()
+        p = self.problem
+        pc.setType("cholesky" if symmetric_jacobian(p) else "lu")
         pc.setFactorSolverType("mumps")
         ksp.setOperators(self.A.mat)
         pc.setFactorSetUpSolverType()
-        pc.getFactorMatrix().setMumpsIcntl(24, 1)
+        f = pc.getFactorMatrix()
+        # (the factor made here has no options prefix of its own: without one it would
+        # read -mat_mumps_* instead of the KSP's -ncd_mat_mumps_*)
+        f.setOptionsPrefix(ksp.getOptionsPrefix())
+        f.setMumpsIcntl(24, 1)
+        if p.ndof <= MUMPS_AMF_MAX_DOFS:
+            self._amf.add(ksp.getOptionsPrefix())
+        return {}
+
+    def _factoring(self, ksp):
+        """The options PETSc's MUMPS interface reads when it factors (not in
+        ``setFromOptions``; and ``MatMumpsSetIcntl`` does not hold ICNTL(7) before the
+        first factorization in PETSc 3.18), as defaults around a solve of ``ksp``."""
+        prefix = ksp.getOptionsPrefix()
+        return options_defaults(prefix, {"mat_mumps_icntl_7": "2"} if prefix in self._amf else {})
 
     def _split_is(self):
         """Index sets of the particle unknowns and of the period, rows of this process."""
@@ -179,7 +212,6 @@ class KspSetup:
         """Switch ``ksp`` to MUMPS for the rest of this topology (after GAMG failed)."""
         ksp.setType("preonly")
         ksp.setTolerances(rtol=KSP_RTOL)
-        ksp.getPC().setType("lu")
         self._use_mumps(ksp)
         self.fell_back = True
 
@@ -219,6 +251,7 @@ class NewtonSolver(KspSetup):
         self._owned = []          # PETSc objects to destroy
         self._snes = self._ksp_descent = self._is = self._scatter = self.A = None
         self._nns = {}
+        self._amf = set()         # prefixes of the KSPs whose MUMPS orders by AMF
         if p.ndof > 0:
             self._build()
 
@@ -359,7 +392,7 @@ class NewtonSolver(KspSetup):
                 snes.setConvergenceHistory(length=SNES_MAX_IT + 1, reset=True)
             self._set(self._xv, q0)
             self._prev_norm, self.chord_steps, self._last_kept = np.inf, 0, False
-            with np.errstate(all="ignore"):
+            with np.errstate(all="ignore"), self._factoring(snes.getKSP()):
                 snes.solve(None, self._xv)
             reason = snes.getConvergedReason()
             its += snes.getIterationNumber()    # (every attempt's iterations count)
@@ -418,7 +451,8 @@ class NewtonSolver(KspSetup):
         self._set(self._bv, rhs, rows=True)
         for attempt in range(2):
             try:
-                ksp.solve(self._bv, self._sv)
+                with self._factoring(ksp):
+                    ksp.solve(self._bv, self._sv)
                 failed = ksp.getConvergedReason() < 0
             except PETSc.Error:  # zero pivot and the like
                 failed = True

@@ -94,6 +94,60 @@ def test_chord_steps_keep_the_factorization_and_reach_newtons_answer():
     assert r[1] <= 0.1 * r[0]
 
 
+def _strained_solve(control, linear, sigma=-0.02, eps=-0.01, options=None):
+    """One loaded solve of a 12 x 12 specimen: (q, factor type, ICNTL(7) used, INFOG(7))."""
+    from ncdtruss import init_petsc
+    from ncdtruss.control import make_control
+
+    opts = init_petsc([]).Options()
+    for k, v in (options or {}).items():
+        opts[k] = v
+    sp = generate(12, 12, 0.5, seed=3)
+    bonds = initial_bonds(sp.positions, sp.period0, interaction_radius(1.1, 1, 1))
+    problem, solver = build(sp, bonds, sp.positions, sp.period0, control=control, linear=linear)
+    try:
+        q = problem.pack(sp.positions, sp.period0)
+        load = 0.0
+        if control == "strain":       # the top row moved to eps, the rest from the affine guess
+            ctl = make_control("strain", sp, 1.0, 1.0)
+            y = ctl.top_y0 + ctl.h0 * (math.exp(eps) - 1.0)
+            problem.set_prescribed(ctl.top_flat, y)
+            ctl.predict(problem, q, 0.0, eps)
+        else:
+            load = sigma
+        q, ok, reason, its = solver.solve(q, load)
+        assert ok, reason
+        pc = solver._snes.getKSP().getPC()
+        info = (pc.getType(), None, None)
+        if linear == "mumps":
+            f = pc.getFactorMatrix()
+            info = (pc.getType(), f.getMumpsIcntl(7), f.getMumpsInfog(7))
+        return q, info
+    finally:
+        solver.destroy()
+        for k in options or {}:
+            opts.delValue(k)
+
+
+@pytest.mark.parametrize("control", ["strain", "stress"])
+def test_mumps_factors_a_symmetric_jacobian_as_ldlt_and_agrees_with_lu(control):
+    """MUMPS takes LDL^T (PETSc's Cholesky) where the Jacobian is symmetric (strain
+    control), LU where the load's dR_y/dL column makes it not (stress control with L
+    free), ordered by AMF at this size; both reach PETSc LU's equilibrium."""
+    q_lu, _ = _strained_solve(control, "lu")
+    q_mu, (pc_type, icntl7, infog7) = _strained_solve(control, "mumps")
+    assert pc_type == ("cholesky" if control == "strain" else "lu")
+    assert (icntl7, infog7) == (2, 2)                       # AMF asked for and used
+    assert np.abs(q_mu - q_lu).max() <= 1e-10 * np.abs(q_lu).max()
+
+
+def test_mumps_reads_its_options_under_the_ncd_prefix():
+    """-ncd_mat_mumps_icntl_7 reaches the factor (it has the KSP's prefix; without one it
+    read -mat_mumps_* only) and overrides the AMF default."""
+    _, (_, icntl7, infog7) = _strained_solve("strain", "mumps", options={"ncd_mat_mumps_icntl_7": 0})
+    assert (icntl7, infog7) == (0, 0)                       # AMD, as asked
+
+
 def three_particle(xs, cells, ny=2):
     return Specimen(np.array(xs, float), np.array(cells), nx=2, ny=ny, ax=1.0, ay=1.0)
 
