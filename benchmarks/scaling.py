@@ -30,7 +30,10 @@ BASE = ["specimen.disorder=0.5", "specimen.connectivity=1.1", f"load.targets=[0,
 CONFIGS = {"lu": "--set solver.linear=lu", "lu-nd": "--set solver.linear=lu -ncd_pc_factor_mat_ordering_type nd",
            "mumps": "--set solver.linear=mumps", "gamg": "--set solver.linear=gamg",  # options appended verbatim
            "cg-gamg": "--set solver.linear=gamg -ncd_ksp_type cg",
-           "gamg-thr": "--set solver.linear=gamg -ncd_pc_gamg_threshold 0.01"}
+           "gamg-thr": "--set solver.linear=gamg -ncd_pc_gamg_threshold 0.01",
+           # the same increment with topology changes: at S = 1e-4 it detaches and attaches
+           # bonds (200^2: 1 + 10 events over 3 states; 10^6: see docs/scaling.md)
+           "gamg-events": "--set solver.linear=gamg --set material.detach_strain=1e-4"}
 
 
 def direct(opts):
@@ -49,7 +52,8 @@ def one(n, opts, a, ranks=None):
     if "state0" not in m:  # no equilibrium at zero load
         return dict(out, status=s["outcome"], why=s.get("reason", ""))
     out.update(status="ok" if s["outcome"] == "completed" else s["outcome"], run=s["wall_time_s"],
-               fb=s["linear_fallbacks"], setup=m["state0"][0] - m["init"][0], its0=m["state0"][2],
+               fb=s["linear_fallbacks"], events=s.get("detachments", 0) + s.get("attachments", 0),
+               setup=m["state0"][0] - m["init"][0], its0=m["state0"][2],
                moduli=sum(m["state0"][3][k][1] - m["start"][3][k][1] for k in ("ksp", "pc_setup")),
                rank_rss=[x["marks"]["end"][1] / 2**20 for x in r["ranks"]])
     if "increment1" in m:
@@ -61,7 +65,7 @@ def combine(runs):
     """Median of every number over the runs that ended 'ok' (else over all)."""
     use = [r for r in runs if r["status"] == "ok"] or runs
     out = {k: median(r.get(k) for r in use) for k in ("setup", "moduli", "increment", "run", "proc", "its0",
-                                                      "its_inc", "fb", "rss", "other")}
+                                                      "its_inc", "fb", "rss", "other", "events")}
     out["rank_rss"] = [median(v) for v in zip(*[r.get("rank_rss", []) for r in use])]
     bad = [r for r in runs if r["status"] != "ok"]
     return dict(out, repeats=len(use), status=bad[0]["status"] if bad else "ok", why=bad[0].get("why") if bad else "")
@@ -108,6 +112,9 @@ def main(argv=None):
     ap.add_argument("--all", action="store_true", help="also the direct solvers at 1e6 particles")
     ap.add_argument("--no-strong", action="store_true", help="no strong scaling")
     ap.add_argument("--strong-size", type=int, help="n of the strong-scaling specimen (1000; 100 with --quick)")
+    ap.add_argument("--strong-config", default=REF, choices=sorted(CONFIGS),
+                    help=f"configuration of the strong-scaling runs ({REF}; gamg-events: an increment with "
+                         "topology changes)")
     a = ap.parse_args(argv)
     sizes = [int(s) for s in (a.sizes or (QUICK_SIZES if a.quick else SIZES)).split(",")]
     configs = a.configs.split(",") if a.configs else ["gamg", "lu"] if a.quick else list(CONFIGS)
@@ -171,19 +178,20 @@ def main(argv=None):
     tables = [runs_t, best_t, fits]
     if not a.no_strong:
         sn = a.strong_size or (100 if a.quick else 1000)
-        strong = measure({f"mpiexec -n {k}": (sn, CONFIGS[REF], k) for k in (1, 2)}, reps(sn), a)
-        st = Table("strong", f"strong scaling: {sn} x {sn} ({fmt_n(sn * sn)} particles), {REF} ({CONFIGS[REF]}), "
+        sc = a.strong_config
+        strong = measure({f"mpiexec -n {k}": (sn, CONFIGS[sc], k) for k in (1, 2)}, reps(sn), a)
+        st = Table("strong", f"strong scaling: {sn} x {sn} ({fmt_n(sn * sn)} particles), {sc} ({CONFIGS[sc]}), "
                    "mpiexec -n K; S = T(1)/T(K), E = S / K; medians over 'rep'",
                    ["ranks", "setup s", "incr s", "run s", "proc s", "S incr", "E incr", "S run", "E run", "its 0+1",
-                    "RSS/rank max GB", "sum GB", "rep", "other", "status"],
+                    "events", "RSS/rank max GB", "sum GB", "rep", "other", "status"],
                    ["RSS/rank: each rank's own ru_maxrss; sum: over the ranks"])
         base = strong["mpiexec -n 1"]
         for ranks, r in enumerate(strong.values(), 1):
             rr, sp = r["rank_rss"], [base[k] / r[k] for k in ("increment", "run")]
             st.add(str(ranks), [r["setup"], r["increment"], r["run"], r["proc"], sp[0], sp[0] / ranks, sp[1],
-                                sp[1] / ranks, its(r), max(rr, default=math.nan), sum(rr) if rr else math.nan,
-                                r["repeats"], r["other"], r["status"]],
-                   [fmt_s] * 4 + [".2f"] * 4 + [str, ".2f", ".2f", str, ".2f", str])
+                                sp[1] / ranks, its(r), r["events"], max(rr, default=math.nan),
+                                sum(rr) if rr else math.nan, r["repeats"], r["other"], r["status"]],
+                   [fmt_s] * 4 + [".2f"] * 4 + [str, ".0f", ".2f", ".2f", str, ".2f", str])
         tables.append(st)
     write_tables(tables, a.csv)
     print()

@@ -45,6 +45,7 @@ def initial_moduli(specimen, bonds, c0=1.0, topology=None, **solver):
     own = topology is None
     if own:
         topology = build(specimen, bonds, x, period, "stress", c0, prefix=PREFIX + "moduli_", **solver)
+        topology[1].zero_load_only = True     # (MUMPS may factor it as LDL^T)
     problem, newton = topology
     try:
         if problem.ndof == 0 or not problem.top_loaded:

@@ -142,7 +142,7 @@ class KspSetup:
         ``-ncd_pc_type lu -ncd_pc_factor_mat_solver_type mumps`` gives MUMPS's LU."""
         pc = ksp.getPC()
         p = self.problem
-        pc.setType("cholesky" if symmetric_jacobian(p) else "lu")
+        pc.setType("cholesky" if self.zero_load_only or symmetric_jacobian(p) else "lu")
         pc.setFactorSolverType("mumps")
         ksp.setOperators(self.A.mat)
         pc.setFactorSetUpSolverType()
@@ -252,6 +252,9 @@ class NewtonSolver(KspSetup):
         self._snes = self._ksp_descent = self._is = self._scatter = self.A = None
         self._nns = {}
         self._amf = set()         # prefixes of the KSPs whose MUMPS orders by AMF
+        # set by the caller of a topology only ever solved at zero load (the t = 0 moduli of
+        # a strain-controlled run): its Jacobian is symmetric under either control
+        self.zero_load_only = False
         if p.ndof > 0:
             self._build()
 

@@ -600,6 +600,7 @@ def strip_moduli(run, topology=None):
         from .newton import PREFIX
 
         topo._build(run.initial_bonds, v.positions, v.period0, prefix=PREFIX + "moduli_")
+        topo.solver.zero_load_only = True     # (MUMPS may factor it as LDL^T)
         topology = (topo.problem, topo.solver)
     problem, newton = topology
     try:

@@ -141,6 +141,31 @@ def test_mumps_factors_a_symmetric_jacobian_as_ldlt_and_agrees_with_lu(control):
     assert np.abs(q_mu - q_lu).max() <= 1e-10 * np.abs(q_lu).max()
 
 
+def test_moduli_on_their_own_topology_factor_as_ldlt_and_agree_with_lu():
+    """The t = 0 moduli of a strain-controlled run solve their own stress-controlled
+    topology at zero load only, where its Jacobian is symmetric: MUMPS factors it as
+    LDL^T and gives PETSc LU's moduli."""
+    from ncdtruss import newton
+
+    sp = generate(12, 12, 0.5, seed=3)
+    bonds = initial_bonds(sp.positions, sp.period0, interaction_radius(1.1, 1, 1))
+    types = []
+    use = newton.KspSetup._use_mumps
+
+    def spy(self, ksp):
+        use(self, ksp)
+        types.append((ksp.getOptionsPrefix(), ksp.getPC().getType()))
+
+    newton.KspSetup._use_mumps = spy
+    try:
+        mu = initial_moduli(sp, bonds, linear="mumps")
+    finally:
+        newton.KspSetup._use_mumps = use
+    lu = initial_moduli(sp, bonds, linear="lu")
+    assert ("ncd_moduli_descent_", "cholesky") in types
+    assert mu == pytest.approx(lu, rel=1e-10)
+
+
 def test_mumps_reads_its_options_under_the_ncd_prefix():
     """-ncd_mat_mumps_icntl_7 reaches the factor (it has the KSP's prefix; without one it
     read -mat_mumps_* only) and overrides the AMF default."""
