@@ -104,6 +104,17 @@ class BondRows:
         return np.column_stack([fx, fy]), fe
 
 
+def residual_scatter(edof, lo: int, hi: int) -> np.ndarray:
+    """Where each element force (the entries of ``edof`` (b, 5), flat) goes in the
+    residual of rows [lo, hi), shifted by one: 0 for a fixed DOF or another process's
+    row. ``np.bincount(idx, fe, minlength=hi - lo + 1)[1:]`` is the residual, each row the
+    same sum in the same order as over the kept entries alone (bincount adds in order),
+    with one index per entry instead of two (the kept entries and their rows)."""
+    flat = edof.reshape(-1)
+    own = (flat >= lo) & (flat < hi)
+    return np.where(own, flat - (lo - 1), 0).astype(index_dtype(hi - lo + 1))
+
+
 def pattern_fits(keys, dofs, active, free, dm, bonds, n) -> bool:
     """Whether a problem of ``bonds`` with DOF map ``dm`` can take the pattern of pair
     ``keys`` made for a DOF map of (ndof, ldof) = ``dofs``, ``active`` particles and
@@ -199,9 +210,7 @@ class TrussProblem(FullVectors, BondRows):
         if self._pattern_keys is not self.keys:
             self._pattern_rows = np.searchsorted(self._pattern_local_keys, self.keys[lb]).astype(
                 index_dtype(len(self._pattern_local_keys)))
-        flat = self.edof[lb].reshape(-1)
-        self._fvalid = np.flatnonzero((flat >= self.lo) & (flat < self.hi)).astype(index_dtype(len(flat)))
-        self._fdofs = (flat[self._fvalid] - self.lo).astype(index_dtype(self.hi - self.lo))
+        self._fidx = residual_scatter(self.edof[lb], self.lo, self.hi)
         ty = self.load_dofs
         self._lty = ty[(ty >= self.lo) & (ty < self.hi)] - self.lo
         if part is not None and self.needed is not None:
@@ -249,7 +258,7 @@ class TrussProblem(FullVectors, BondRows):
     def strip(self):
         """Free the per-bond arrays of a problem kept only for its pattern (a spare that
         the next bond set may take over: :meth:`can_share_pattern` and the pattern stay)."""
-        for name in ("bi", "bj", "bs", "bd0", "edof", "lbi", "lbj", "lbs", "lbd0", "_fvalid", "_fdofs",
+        for name in ("bi", "bj", "bs", "bd0", "edof", "lbi", "lbj", "lbs", "lbd0", "_fidx",
                      "_pattern_rows", "base_x"):
             setattr(self, name, None)
 
@@ -325,7 +334,7 @@ class TrussProblem(FullVectors, BondRows):
         with event("kernels"):
             d, n, f = self._local_bond_state(x, period)
             fe = element_forces(n, f, self.lbs).reshape(-1)
-            R = np.bincount(self._fdofs, weights=fe[self._fvalid], minlength=self.hi - self.lo)
+            R = np.bincount(self._fidx, weights=fe, minlength=self.hi - self.lo + 1)[1:]
             if self.control == "stress":
                 R[self._lty] -= sigma * period / self.ntop
         return R

@@ -24,7 +24,7 @@ from ._petsc import event
 from .assembly import Pattern, index_dtype
 from .bonds import decode_keys, pair_keys
 from .element import element_forces, energy, geometry, stiffness_components
-from .problem import BondRows, newton_tolerances
+from .problem import BondRows, newton_tolerances, residual_scatter
 
 
 class _Rows:
@@ -124,10 +124,7 @@ class StripProblem(_StripSums, BondRows):
             self._build_pattern()
         self._pattern_rows = None if self._pattern_keys is self.keys else \
             np.searchsorted(self._pattern_keys, self.keys).astype(index_dtype(len(self._pattern_keys)))
-        flat = self.edof.reshape(-1)
-        own = (flat >= self.own_lo_loc) & (flat < self.own_hi_loc)
-        self._fvalid = np.flatnonzero(own).astype(index_dtype(len(flat)))
-        self._fdofs = (flat[self._fvalid] - self.own_lo_loc).astype(np.int64)
+        self._fidx = residual_scatter(self.edof, self.own_lo_loc, self.own_hi_loc)
 
     # -- DOFs -----------------------------------------------------------------------------
     def _dofs(self):
@@ -263,7 +260,7 @@ class StripProblem(_StripSums, BondRows):
         return self.view.allall(same)
 
     def strip(self):
-        for name in ("bi", "bj", "bs", "bd0", "lbi", "lbj", "lbs", "lbd0", "edof", "_fvalid", "_fdofs",
+        for name in ("bi", "bj", "bs", "bd0", "lbi", "lbj", "lbs", "lbd0", "edof", "_fidx",
                      "_pattern_rows", "base_x"):
             setattr(self, name, None)
 
@@ -299,8 +296,7 @@ class StripProblem(_StripSums, BondRows):
         with event("kernels"):
             d, n, f = self._local_bond_state(x, period)
             fe = element_forces(n, f, self.bs)
-            R = np.bincount(self._fdofs, weights=fe.reshape(-1)[self._fvalid],
-                            minlength=self.own_hi_loc - self.own_lo_loc)
+            R = np.bincount(self._fidx, weights=fe.reshape(-1), minlength=self.own_hi_loc - self.own_lo_loc + 1)[1:]
             if self.control == "stress":
                 R[self._lty] -= sigma * period / self.ntop
             if self.dm.ldof >= 0:
