@@ -154,8 +154,7 @@ class TrussProblem(FullVectors, BondRows):
         self.bi, self.bj = bonds.i[ab], bonds.j[ab]
         self.bs, self.bd0 = bonds.shift[ab], bonds.d0[ab]
         g = dm.gdof
-        self.edof = np.column_stack([g[self.bi, 0], g[self.bi, 1], g[self.bj, 0], g[self.bj, 1],
-                                     np.where(self.bs != 0, dm.ldof, -1)]).astype(index_dtype(dm.ndof))
+        self._edof = self._edof_of(self.bi, self.bj, self.bs)     # (kept while the rows are set up)
         self.top = specimen.top
         self.ntop = len(self.top)
         self.top_ydof = g[self.top, 1]
@@ -182,6 +181,19 @@ class TrussProblem(FullVectors, BondRows):
         self.partition = pattern_of.partition if pattern_of is not None else \
             (partition(self) if partition is not None else None)
         self._setup_rows(pattern_of)
+        self._edof = None
+
+    def _edof_of(self, pi, pj, ps):
+        """Element DOFs (b, 5) of the pairs (pi, pj, ps): x_I, y_I, x_J, y_J, L, −1 where fixed."""
+        g, ldof = self.dm.gdof, self.dm.ldof
+        return np.column_stack([g[pi, 0], g[pi, 1], g[pj, 0], g[pj, 1],
+                                np.where(ps != 0, ldof, -1)]).astype(index_dtype(self.dm.ndof))
+
+    @property
+    def edof(self) -> np.ndarray:
+        """The element DOFs of the bonds (made again when asked for: the set-up alone uses
+        them, and keeping them cost 69 B per particle)."""
+        return self._edof if self._edof is not None else self._edof_of(self.bi, self.bj, self.bs)
 
     def _tolerances(self):
         self.atol, self.floor = newton_tolerances(self.base_x, self.bd0, self.ndof, self.c0)
@@ -196,7 +208,7 @@ class TrussProblem(FullVectors, BondRows):
         dm = self.dm
         part = self.partition
         self.lo, self.hi = (0, self.ndof) if part is None else (part.lo, part.hi)
-        self.local = slice(None) if part is None else part.local_bonds(self.edof, dm.ldof)
+        self.local = slice(None) if part is None else part.local_bonds(self._edof, dm.ldof)
         lb = self.local
         self.lbi, self.lbj, self.lbs, self.lbd0 = self.bi[lb], self.bj[lb], self.bs[lb], self.bd0[lb]
         if pattern_of is not None:
@@ -210,7 +222,7 @@ class TrussProblem(FullVectors, BondRows):
         if self._pattern_keys is not self.keys:
             self._pattern_rows = np.searchsorted(self._pattern_local_keys, self.keys[lb]).astype(
                 index_dtype(len(self._pattern_local_keys)))
-        self._fidx = residual_scatter(self.edof[lb], self.lo, self.hi)
+        self._fidx = residual_scatter(self._edof[lb], self.lo, self.hi)
         ty = self.load_dofs
         self._lty = ty[(ty >= self.lo) & (ty < self.hi)] - self.lo
         if part is not None and self.needed is not None:
@@ -224,11 +236,10 @@ class TrussProblem(FullVectors, BondRows):
         pkeys = self._pattern_keys
         g = dm.gdof
         if pkeys is self.keys:
-            pi, pj, ps, edof = self.bi, self.bj, self.bs, self.edof
+            pi, pj, ps, edof = self.bi, self.bj, self.bs, self._edof
         else:
             pi, pj, ps = decode_keys(pkeys, self.specimen.n)
-            edof = np.column_stack([g[pi, 0], g[pi, 1], g[pj, 0], g[pj, 1],
-                                    np.where(ps != 0, dm.ldof, -1)]).astype(index_dtype(dm.ndof))
+            edof = self._edof_of(pi, pj, ps)
         extra = None
         if len(self.load_rows):
             extra = np.column_stack([self.load_rows, np.full(len(self.load_rows), dm.ldof)])
@@ -258,7 +269,7 @@ class TrussProblem(FullVectors, BondRows):
     def strip(self):
         """Free the per-bond arrays of a problem kept only for its pattern (a spare that
         the next bond set may take over: :meth:`can_share_pattern` and the pattern stay)."""
-        for name in ("bi", "bj", "bs", "bd0", "edof", "lbi", "lbj", "lbs", "lbd0", "_fidx",
+        for name in ("bi", "bj", "bs", "bd0", "_edof", "lbi", "lbj", "lbs", "lbd0", "_fidx",
                      "_pattern_rows", "base_x"):
             setattr(self, name, None)
 

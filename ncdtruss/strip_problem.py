@@ -124,7 +124,14 @@ class StripProblem(_StripSums, BondRows):
             self._build_pattern()
         self._pattern_rows = None if self._pattern_keys is self.keys else \
             np.searchsorted(self._pattern_keys, self.keys).astype(index_dtype(len(self._pattern_keys)))
-        self._fidx = residual_scatter(self.edof, self.own_lo_loc, self.own_hi_loc)
+        self._fidx = residual_scatter(self._edof, self.own_lo_loc, self.own_hi_loc)
+        self._edof = None
+
+    @property
+    def edof(self) -> np.ndarray:
+        """The element DOFs (local numbering) of the bonds, made again when asked for (the
+        set-up alone uses them; kept, they cost 40 B per bond)."""
+        return self._edof if self._edof is not None else self._edof_of(self.bi, self.bj, self.bs)
 
     # -- DOFs -----------------------------------------------------------------------------
     def _dofs(self):
@@ -144,9 +151,7 @@ class StripProblem(_StripSums, BondRows):
         self.own_lo_loc = dm.lo - self.dA
         self.own_hi_loc = (dm.hi - 1 if self.owns_l else dm.hi) - self.dA
         self.nfree = dm.ldof if dm.ldof >= 0 else dm.ndof
-        gl = self.gl
-        self.edof = np.column_stack([gl[self.bi, 0], gl[self.bi, 1], gl[self.bj, 0], gl[self.bj, 1],
-                                     np.where(self.bs != 0, self.lloc, -1)]).astype(np.int64)
+        self._edof = self._edof_of(self.bi, self.bj, self.bs)       # (kept while the rows are set up)
         self.needed = np.arange(self.dA, self.dA + self.nl, dtype=np.int64)
         if dm.ldof >= 0:
             self.needed = np.append(self.needed, dm.ldof)
@@ -182,7 +187,7 @@ class StripProblem(_StripSums, BondRows):
         v = self.view
         pk = self._pattern_keys
         if pk is self.keys:
-            pi, pj, ps, edof = self.bi, self.bj, self.bs, self.edof
+            pi, pj, ps, edof = self.bi, self.bj, self.bs, self._edof
         else:
             pi, pj, ps = decode_keys(pk, v.n)
             edof = self._edof_of(pi, pj, ps)
@@ -260,7 +265,7 @@ class StripProblem(_StripSums, BondRows):
         return self.view.allall(same)
 
     def strip(self):
-        for name in ("bi", "bj", "bs", "bd0", "lbi", "lbj", "lbs", "lbd0", "edof", "_fidx",
+        for name in ("bi", "bj", "bs", "bd0", "lbi", "lbj", "lbs", "lbd0", "_edof", "_fidx",
                      "_pattern_rows", "base_x"):
             setattr(self, name, None)
 
