@@ -24,6 +24,9 @@ from ._petsc import get_petsc
 # entries summed per pass of Pattern.assemble (8 MB of weights): a chunk costs one
 # bincount, and at 10^6 particles (5.7e7 entries) the passes are 55
 CHUNK = 1 << 20
+# a pattern of more than CHUNK entries keeps each entry's slot relative to its chunk's
+# first slot, in 16 bits, with chunks of at most this many entries (and slots)
+SMALL_CHUNK = 60000
 
 
 def index_dtype(bound: int):
@@ -40,6 +43,7 @@ class Pattern:
     """
 
     sorted = False      # the entries are in slot order (after component_map)
+    _rel = None         # a large pattern's slots relative to their chunk's (:meth:`_compress`)
 
     def __init__(self, edof: np.ndarray, ndof: int, extra=None):
         self.ndof = int(ndof)
@@ -103,6 +107,8 @@ class Pattern:
     def restrict(self, lo: int, hi: int) -> "Pattern":
         """The rows [lo, hi) of this pattern (global column indices kept), for the
         process that owns them; element entries in other rows are dropped."""
+        if self.slot is None:
+            raise ValueError("a pattern is restricted before its component map is made")
         p = Pattern.__new__(Pattern)
         a, z = int(self.indptr[lo]), int(self.indptr[hi])
         p.ndof, p.edof = self.ndof, self.edof
@@ -143,7 +149,32 @@ class Pattern:
         for power in (1, 2):
             on = pw == power
             coef[on] *= s[on] ** power
+        if len(self.slot) > CHUNK:
+            self._compress()
         return take, coef
+
+    def _compress(self):
+        """Keep the sorted slots of a large pattern as chunks of at most
+        :data:`SMALL_CHUNK` entries cut between slots (``_bounds``), each chunk's first
+        slot (``_s0``) and every entry's slot relative to it in 16 bits (``_rel``): 2 bytes
+        per entry instead of 4 (114 B per particle at paper density). The sums are the same:
+        each slot is summed whole within one chunk, its entries in their order."""
+        slot = self.slot
+        n, size = len(slot), min(CHUNK, SMALL_CHUNK)
+        bounds, a = [0], 0
+        while a < n:
+            z = n if a + size >= n else int(np.searchsorted(slot, slot[a + size]))
+            if z == a:                 # one slot of more than `size` entries: a chunk of its own
+                z = int(np.searchsorted(slot, slot[a], side="right"))
+            bounds.append(z)
+            a = z
+        bounds = np.asarray(bounds, np.int64)
+        s0 = slot[bounds[:-1]].astype(np.int64)
+        rel = slot - np.repeat(s0, np.diff(bounds)).astype(slot.dtype)
+        if len(rel) and int(rel.max()) >= 1 << 16:
+            return                     # (a chunk spans more slots than 16 bits hold: keep the slots)
+        self._bounds, self._s0, self._rel = bounds, s0, rel.astype(np.uint16)
+        self.slot = None
 
     def drop_element_map(self):
         """Free the map of element entries (``valid``, ``edof``) once the component map
@@ -175,10 +206,18 @@ class Pattern:
         summed by chunks of :data:`CHUNK` entries cut between slots: every value is the
         same sum as in one pass, and the pass holds a chunk's weights and indices instead of
         every entry's (at 10^6 particles 0.9 KB per particle less at the peak)."""
-        n = len(self.slot)
         if not callable(weights):
             w = weights
             weights = lambda a, z: w[a:z]                      # noqa: E731
+        if self._rel is not None:
+            data = np.zeros(self.nnz)
+            rel, bounds, s0s = self._rel, self._bounds, self._s0
+            for k in range(len(s0s)):
+                a, z, s0 = int(bounds[k]), int(bounds[k + 1]), int(s0s[k])
+                span = int(rel[z - 1]) + 1
+                data[s0:s0 + span] = np.bincount(rel[a:z], weights=weights(a, z), minlength=span)
+            return self._finish(data, extra_values, diag_shift)
+        n = len(self.slot)
         if n <= CHUNK or not self.sorted:
             return self._finish(np.bincount(self.slot, weights=weights(0, n), minlength=self.nnz),
                                 extra_values, diag_shift)

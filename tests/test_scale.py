@@ -79,6 +79,30 @@ def test_the_jacobian_summed_by_chunks_is_the_one_pass_sum(control, monkeypatch)
     assert np.allclose(chunked - p._finish(np.zeros(p.nnz), extra, 0.0), ref, rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize("control", ["stress", "strain"])
+def test_a_large_patterns_16_bit_slots_give_the_same_jacobian(control, monkeypatch):
+    """A pattern of more than CHUNK entries keeps its slots relative to chunks of whole
+    slots, in 16 bits (Pattern._compress): built so (CHUNK and SMALL_CHUNK made small),
+    its Jacobian is the full-slot pattern's bit for bit."""
+    import ncdtruss.assembly as assembly
+
+    sp, (problem, solver) = _equilibrium(12, control, linear="lu")
+    q = problem.pack(sp.positions, sp.period0) * (1 + 1e-3 * np.random.default_rng(7).standard_normal(problem.ndof))
+    full = problem.jacobian_values(q, -0.01)
+    assert problem.pattern._rel is None
+    solver.destroy()
+    monkeypatch.setattr(assembly, "CHUNK", 200)
+    monkeypatch.setattr(assembly, "SMALL_CHUNK", 150)
+    sp2, (small, solver2) = _equilibrium(12, control, linear="lu")
+    try:
+        p = small.pattern
+        assert p._rel is not None and p.slot is None and p._rel.dtype == np.uint16
+        assert len(p._s0) > len(p._rel) / 150               # chunks of at most 150 entries
+        assert np.array_equal(small.jacobian_values(q, -0.01), full)
+    finally:
+        solver2.destroy()
+
+
 @settings(max_examples=25, deadline=None, derandomize=True)
 @given(seed=st.integers(0, 10_000), steps=st.integers(1, 12), amp=st.floats(0.005, 0.2),
        dl=st.floats(-0.05, 0.05))
