@@ -153,12 +153,13 @@ class KspSetup:
         f.setMumpsIcntl(24, 1)
         if p.ndof <= MUMPS_AMF_MAX_DOFS:
             self._amf.add(ksp.getOptionsPrefix())
-        return {}
 
     def _factoring(self, ksp):
         """The options PETSc's MUMPS interface reads when it factors (not in
-        ``setFromOptions``; and ``MatMumpsSetIcntl`` does not hold ICNTL(7) before the
-        first factorization in PETSc 3.18), as defaults around a solve of ``ksp``."""
+        ``setFromOptions``), as defaults around a solve of ``ksp``: ICNTL(7) = 2 (AMF)
+        where :meth:`_use_mumps` chose it. (``MatMumpsSetIcntl(7, 2)`` on the factor before
+        its first factorization was not used in PETSc 3.18 here, measured by INFOG(7),
+        while ICNTL(24) set that way was.)"""
         prefix = ksp.getOptionsPrefix()
         return options_defaults(prefix, {"mat_mumps_icntl_7": "2"} if prefix in self._amf else {})
 
