@@ -21,12 +21,13 @@ import numpy as np
 from ._petsc import get_petsc
 
 
-# entries summed per pass of Pattern.assemble (8 MB of weights): a chunk costs one
-# bincount, and at 10^6 particles (5.7e7 entries) the passes are 55
+# a pattern of more than CHUNK entries is summed by chunks (Pattern._chunk) of at most
+# SMALL_CHUNK entries cut between slots (a bincount each; ~950 at 10^6 particles), each
+# entry's slot kept relative to its chunk's first slot in 16 bits where every chunk spans
+# fewer than REL_LIMIT slots
 CHUNK = 1 << 20
-# a pattern of more than CHUNK entries keeps each entry's slot relative to its chunk's
-# first slot, in 16 bits, with chunks of at most this many entries (and slots)
 SMALL_CHUNK = 60000
+REL_LIMIT = 1 << 16
 
 
 def index_dtype(bound: int):
@@ -43,7 +44,8 @@ class Pattern:
     """
 
     sorted = False      # the entries are in slot order (after component_map)
-    _rel = None         # a large pattern's slots relative to their chunk's (:meth:`_compress`)
+    _bounds = None      # a large pattern's chunks, and its slots relative to them (:meth:`_chunk`)
+    _rel = None
 
     def __init__(self, edof: np.ndarray, ndof: int, extra=None):
         self.ndof = int(ndof)
@@ -150,15 +152,17 @@ class Pattern:
             on = pw == power
             coef[on] *= s[on] ** power
         if len(self.slot) > CHUNK:
-            self._compress()
+            self._chunk()
         return take, coef
 
-    def _compress(self):
-        """Keep the sorted slots of a large pattern as chunks of at most
-        :data:`SMALL_CHUNK` entries cut between slots (``_bounds``), each chunk's first
-        slot (``_s0``) and every entry's slot relative to it in 16 bits (``_rel``): 2 bytes
-        per entry instead of 4 (114 B per particle at paper density). The sums are the same:
-        each slot is summed whole within one chunk, its entries in their order."""
+    def _chunk(self):
+        """Cut a large pattern's sorted entries into chunks of at most
+        ``min(CHUNK, SMALL_CHUNK)`` entries between slots (``_bounds``, each chunk's first
+        slot ``_s0``), so that :meth:`assemble` holds one chunk's weights at a time and
+        sums each slot whole, its entries in their order (the one-pass sums bit for bit).
+        Where every chunk spans fewer than :data:`REL_LIMIT` slots, each entry's slot is
+        kept relative to its chunk's first in 16 bits (``_rel``) instead of ``slot``: 2
+        bytes per entry instead of 4 (114 B per particle at paper density)."""
         slot = self.slot
         n, size = len(slot), min(CHUNK, SMALL_CHUNK)
         bounds, a = [0], 0
@@ -168,13 +172,12 @@ class Pattern:
                 z = int(np.searchsorted(slot, slot[a], side="right"))
             bounds.append(z)
             a = z
-        bounds = np.asarray(bounds, np.int64)
-        s0 = slot[bounds[:-1]].astype(np.int64)
-        rel = slot - np.repeat(s0, np.diff(bounds)).astype(slot.dtype)
-        if len(rel) and int(rel.max()) >= 1 << 16:
-            return                     # (a chunk spans more slots than 16 bits hold: keep the slots)
-        self._bounds, self._s0, self._rel = bounds, s0, rel.astype(np.uint16)
-        self.slot = None
+        self._bounds = np.asarray(bounds, np.int64)
+        self._s0 = slot[self._bounds[:-1]].astype(np.int64)
+        rel = slot - np.repeat(self._s0, np.diff(self._bounds)).astype(slot.dtype)
+        if not len(rel) or int(rel.max()) < REL_LIMIT:
+            self._rel = rel.astype(np.uint16)
+            self.slot = None
 
     def drop_element_map(self):
         """Free the map of element entries (``valid``, ``edof``) once the component map
@@ -202,32 +205,23 @@ class Pattern:
         matrix (``weights``, one per entry of ``valid``, in its order; or a function
         ``weights(a, z)`` of the entries [a, z)).
 
-        After :meth:`component_map` the entries are in slot order, and a large pattern is
-        summed by chunks of :data:`CHUNK` entries cut between slots: every value is the
-        same sum as in one pass, and the pass holds a chunk's weights and indices instead of
+        A large pattern is summed by the chunks of :meth:`_chunk`: every value is the same
+        sum as in one pass, and the pass holds a chunk's weights and indices instead of
         every entry's (at 10^6 particles 0.9 KB per particle less at the peak)."""
         if not callable(weights):
             w = weights
             weights = lambda a, z: w[a:z]                      # noqa: E731
-        if self._rel is not None:
-            data = np.zeros(self.nnz)
-            rel, bounds, s0s = self._rel, self._bounds, self._s0
-            for k in range(len(s0s)):
-                a, z, s0 = int(bounds[k]), int(bounds[k + 1]), int(s0s[k])
-                span = int(rel[z - 1]) + 1
-                data[s0:s0 + span] = np.bincount(rel[a:z], weights=weights(a, z), minlength=span)
-            return self._finish(data, extra_values, diag_shift)
-        n = len(self.slot)
-        if n <= CHUNK or not self.sorted:
+        if self._bounds is None:
+            n = len(self.slot)
             return self._finish(np.bincount(self.slot, weights=weights(0, n), minlength=self.nnz),
                                 extra_values, diag_shift)
         data = np.zeros(self.nnz)
-        slot, a = self.slot, 0
-        while a < n:
-            z = n if a + CHUNK >= n else int(np.searchsorted(slot, slot[a + CHUNK]))
-            s0, s1 = int(slot[a]), int(slot[z - 1]) + 1
-            data[s0:s1] = np.bincount(slot[a:z] - slot.dtype.type(s0), weights=weights(a, z), minlength=s1 - s0)
-            a = z
+        rel, slot, bounds, s0s = self._rel, self.slot, self._bounds, self._s0
+        for k in range(len(s0s)):
+            a, z, s0 = int(bounds[k]), int(bounds[k + 1]), int(s0s[k])
+            idx = rel[a:z] if rel is not None else slot[a:z] - slot.dtype.type(s0)
+            span = int(idx[-1]) + 1
+            data[s0:s0 + span] = np.bincount(idx, weights=weights(a, z), minlength=span)
         return self._finish(data, extra_values, diag_shift)
 
     def _finish(self, data, extra_values, diag_shift):

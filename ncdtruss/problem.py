@@ -85,6 +85,12 @@ class BondRows:
     """What the problems of all processes share: the prescribed coordinates and the state
     of the bonds this process computes (``lbi``, ``lbj``, ``lbs``, ``lbd0``)."""
 
+    @property
+    def edof(self) -> np.ndarray:
+        """The element DOFs (b, 5) of the bonds (``_edof_of``): kept only while the rows are
+        set up, made again when asked for (kept, they cost 20–40 B per bond)."""
+        return self._edof if self._edof is not None else self._edof_of(self.bi, self.bj, self.bs)
+
     def set_prescribed(self, flat_index, values):
         """Set fixed coordinates (``x.ravel()[flat_index]``, e.g. the top row's y under strain control)."""
         self.base_x.reshape(-1)[flat_index] = values
@@ -188,12 +194,6 @@ class TrussProblem(FullVectors, BondRows):
         g, ldof = self.dm.gdof, self.dm.ldof
         return np.column_stack([g[pi, 0], g[pi, 1], g[pj, 0], g[pj, 1],
                                 np.where(ps != 0, ldof, -1)]).astype(index_dtype(self.dm.ndof))
-
-    @property
-    def edof(self) -> np.ndarray:
-        """The element DOFs of the bonds (made again when asked for: the set-up alone uses
-        them, and keeping them cost 69 B per particle)."""
-        return self._edof if self._edof is not None else self._edof_of(self.bi, self.bj, self.bs)
 
     def _tolerances(self):
         self.atol, self.floor = newton_tolerances(self.base_x, self.bd0, self.ndof, self.c0)

@@ -127,12 +127,6 @@ class StripProblem(_StripSums, BondRows):
         self._fidx = residual_scatter(self._edof, self.own_lo_loc, self.own_hi_loc)
         self._edof = None
 
-    @property
-    def edof(self) -> np.ndarray:
-        """The element DOFs (local numbering) of the bonds, made again when asked for (the
-        set-up alone uses them; kept, they cost 40 B per bond)."""
-        return self._edof if self._edof is not None else self._edof_of(self.bi, self.bj, self.bs)
-
     # -- DOFs -----------------------------------------------------------------------------
     def _dofs(self):
         dm = self.dm

@@ -49,20 +49,23 @@ def test_graph_pattern_gives_the_matrix_of_the_entry_sort(control):
 def test_the_jacobian_summed_by_chunks_is_the_one_pass_sum(control, monkeypatch):
     """A large pattern's values are summed by chunks of whole slots (Pattern.assemble):
     with chunks of 97 entries (cut mid-slot, then moved to the slot's start) the values
-    are the one-pass bincount's bit for bit, and so is the residual's Newton step."""
+    are the one-pass bincount's bit for bit."""
     import ncdtruss.assembly as assembly
 
     sp, (problem, solver) = _equilibrium(12, control, linear="lu")
     p = problem.pattern
-    assert p.sorted and np.all(np.diff(p.slot) >= 0) and len(p.slot) > 50 * 97
+    assert p.sorted and np.all(np.diff(p.slot) >= 0) and len(p.slot) > 50 * 97 and p._bounds is None
     q = problem.pack(sp.positions, sp.period0) * (1 + 1e-3 * np.random.default_rng(5).standard_normal(problem.ndof))
     one = problem.jacobian_values(q, -0.01)
+    solver.destroy()
     calls = []
     bincount = np.bincount
     monkeypatch.setattr(assembly, "CHUNK", 97)
+    _, (small, solver2) = _equilibrium(12, control, linear="lu")
     monkeypatch.setattr(assembly.np, "bincount", lambda *a, **k: calls.append(1) or bincount(*a, **k))
-    chunked = problem.jacobian_values(q, -0.01)
+    chunked = small.jacobian_values(q, -0.01)
     monkeypatch.undo()
+    solver2.destroy()
     assert len(calls) > 50                       # it did go by chunks
     assert np.array_equal(one, chunked)
     # and the sums are the element tangents' (the plain scatter of every (5, 5) entry)
@@ -80,10 +83,12 @@ def test_the_jacobian_summed_by_chunks_is_the_one_pass_sum(control, monkeypatch)
 
 
 @pytest.mark.parametrize("control", ["stress", "strain"])
-def test_a_large_patterns_16_bit_slots_give_the_same_jacobian(control, monkeypatch):
+@pytest.mark.parametrize("rel_limit", [1 << 16, 20])
+def test_a_large_patterns_16_bit_slots_give_the_same_jacobian(control, rel_limit, monkeypatch):
     """A pattern of more than CHUNK entries keeps its slots relative to chunks of whole
-    slots, in 16 bits (Pattern._compress): built so (CHUNK and SMALL_CHUNK made small),
-    its Jacobian is the full-slot pattern's bit for bit."""
+    slots, in 16 bits (Pattern._chunk): built so (CHUNK and SMALL_CHUNK made small), its
+    Jacobian is the full-slot pattern's bit for bit; and so is it where a chunk spans
+    more slots than REL_LIMIT (the slots are kept then)."""
     import ncdtruss.assembly as assembly
 
     sp, (problem, solver) = _equilibrium(12, control, linear="lu")
@@ -93,11 +98,15 @@ def test_a_large_patterns_16_bit_slots_give_the_same_jacobian(control, monkeypat
     solver.destroy()
     monkeypatch.setattr(assembly, "CHUNK", 200)
     monkeypatch.setattr(assembly, "SMALL_CHUNK", 150)
+    monkeypatch.setattr(assembly, "REL_LIMIT", rel_limit)
     sp2, (small, solver2) = _equilibrium(12, control, linear="lu")
     try:
         p = small.pattern
-        assert p._rel is not None and p.slot is None and p._rel.dtype == np.uint16
-        assert len(p._s0) > len(p._rel) / 150               # chunks of at most 150 entries
+        assert np.diff(p._bounds).max() <= 150 and len(p._s0) > 20   # chunks of at most 150 entries
+        if rel_limit == 1 << 16:
+            assert p._rel is not None and p.slot is None and p._rel.dtype == np.uint16
+        else:
+            assert p._rel is None and p.slot is not None
         assert np.array_equal(small.jacobian_values(q, -0.01), full)
     finally:
         solver2.destroy()
