@@ -21,13 +21,12 @@ import numpy as np
 from ._petsc import get_petsc
 
 
-# a pattern of more than CHUNK entries is summed by chunks (Pattern._chunk) of at most
-# SMALL_CHUNK entries cut between slots (a bincount each; ~950 at 10^6 particles), each
-# entry's slot kept relative to its chunk's first slot in 16 bits where every chunk spans
-# fewer than REL_LIMIT slots
-CHUNK = 1 << 20
-SMALL_CHUNK = 60000
-REL_LIMIT = 1 << 16
+# the particle blocks of a problem's Jacobian are summed per node entry (Pattern.node_map)
+# and written into their 2 x 2 CSR slots: the signs of the four blocks of a bond
+BLOCK_SIGN = np.array([1.0, -1.0, -1.0, 1.0])     # (I, I), (I, J), (J, I), (J, J)
+# patterns of fewer element entries keep the entry map: its one bincount is faster there
+# (10 x 10: 18 against 47 us; equal at 30 x 30, ~50,000 entries)
+NODE_MAP_MIN_ENTRIES = 50_000
 
 
 def index_dtype(bound: int):
@@ -44,8 +43,9 @@ class Pattern:
     """
 
     sorted = False      # the entries are in slot order (after component_map)
-    _bounds = None      # a large pattern's chunks, and its slots relative to them (:meth:`_chunk`)
-    _rel = None
+    _graph = None       # the particle graph of from_bonds, until node_map has used it
+    _row_range = None   # (lo, hi, first slot) of a restricted pattern's rows
+    _nodes = None       # the node map (node_map): the particle blocks by node entry
 
     def __init__(self, edof: np.ndarray, ndof: int, extra=None):
         self.ndof = int(ndof)
@@ -99,6 +99,8 @@ class Pattern:
         self.nnz = int(self.indptr[-1])
         self.valid, self.slot = g.element_slots(edof, self.indptr, lcols)
         self.diag_slot = g.diagonal_slots(self.indptr)
+        g.indptr = self.indptr
+        self._graph = g                                  # (for node_map; dropped there)
         if len(extra):
             key = self.rows * ndof + self.cols.astype(np.int64)
             self.extra_slot = np.searchsorted(key, extra[:, 0] * ndof + extra[:, 1])
@@ -122,18 +124,31 @@ class Pattern:
         p.diag_slot = self.diag_slot[lo:hi] - a
         ek = (self.extra_slot >= a) & (self.extra_slot < z)
         p.extra_slot = self.extra_slot[ek] - a
+        p._graph, p._row_range = self._graph, (int(lo), int(hi), a)
         return p
 
-    def component_map(self, shift):
+    def component_map(self, shift, nodes=False):
         """How each element entry in the matrix is made from its bond's three stiffness
         components (kxx, kxy, kyy) (element.TANGENT_*): (``take`` into the (b, 3)
         components, ``coef`` = sign × shift^power ∈ {−1, 0, 1}, int8). With them the
-        Jacobian needs (b, 3) numbers per bond instead of the (b, 5, 5) tangents."""
+        Jacobian needs (b, 3) numbers per bond instead of the (b, 5, 5) tangents.
+
+        ``nodes`` (a pattern of :meth:`from_bonds` of at least :data:`NODE_MAP_MIN_ENTRIES`
+        element entries): the particle blocks go by the node map instead
+        (:meth:`node_map`), and ``take``, ``coef`` are those of the entries in the period's
+        row and column only."""
         from .element import TANGENT_COMPONENT, TANGENT_POWER, TANGENT_SIGN
 
+        if nodes and self._graph is not None and len(self.valid) >= NODE_MAP_MIN_ENTRIES:
+            # the particle blocks by node entries, the entry map for the period's entries only
+            e = self.valid % 25
+            on_l = (e >= 20) | (e % 5 == 4)
+            del e
+            self.valid, self.slot = self.valid[on_l], self.slot[on_l]
+            del on_l
+            self.node_map()
         # the entries in slot order, stably (each slot's entries in their order: every CSR
-        # value is the same sum in the same order, bit for bit), so that assemble can go by
-        # chunks of whole slots
+        # value is the same sum in the same order, bit for bit)
         order = np.argsort(self.slot, kind="stable")
         self.slot = self.slot[order]
         self.valid = self.valid[order]
@@ -151,50 +166,106 @@ class Pattern:
         for power in (1, 2):
             on = pw == power
             coef[on] *= s[on] ** power
-        if len(self.slot) > CHUNK:
-            self._chunk()
+        if self._nodes is not None:      # the period's slots, each once, and where each entry goes
+            self._lslots, self.slot = np.unique(self.slot, return_inverse=True)
+        self._graph = self._row_range = None
         return take, coef
 
-    def _chunk(self):
-        """Cut a large pattern's sorted entries into chunks of at most
-        ``min(CHUNK, SMALL_CHUNK)`` entries between slots (``_bounds``, each chunk's first
-        slot ``_s0``), so that :meth:`assemble` holds one chunk's weights at a time and
-        sums each slot whole, its entries in their order (the one-pass sums bit for bit).
-        Where every chunk spans fewer than :data:`REL_LIMIT` slots, each entry's slot is
-        kept relative to its chunk's first in 16 bits (``_rel``) instead of ``slot``: 2
-        bytes per entry instead of 4 (114 B per particle at paper density)."""
-        slot = self.slot
-        n, size = len(slot), min(CHUNK, SMALL_CHUNK)
-        bounds, a = [0], 0
-        while a < n:
-            z = n if a + size >= n else int(np.searchsorted(slot, slot[a + size]))
-            if z == a:                 # one slot of more than `size` entries: a chunk of its own
-                z = int(np.searchsorted(slot, slot[a], side="right"))
-            bounds.append(z)
-            a = z
-        self._bounds = np.asarray(bounds, np.int64)
-        self._s0 = slot[self._bounds[:-1]].astype(np.int64)
-        rel = slot - np.repeat(self._s0, np.diff(self._bounds)).astype(slot.dtype)
-        if not len(rel) or int(rel.max()) < REL_LIMIT:
-            self._rel = rel.astype(np.uint16)
-            self.slot = None
+    def node_map(self):
+        """The particle blocks by node entry: each bond adds its 2 × 2 stiffness K (kxx,
+        kxy; kxy, kyy) to its four node entries (I, I), (I, J), (J, I), (J, J) with the
+        signs :data:`BLOCK_SIGN`; a node entry's sums fill its CSR slots, (x, x), (x, y),
+        (y, x), (y, y) of its row and column particles where they have DOFs in this
+        pattern's rows. The sums are the entry map's, bit for bit: each slot's
+        contributions in bond order, from 0.
+
+        Kept (``_nodes``): the bonds' four node entries (int32, node entries renumbered so
+        that the "full" ones — both particles with both DOFs, both rows here — come first),
+        the full ones' first slot and their row's length (so their four slots are s, s + 1,
+        s + len, s + len + 1), and the other slots as (slot, node entry, component). About
+        95 B per particle against 400 for the entry map's ``take``, ``coef`` and slots."""
+        g = self._graph
+        lo, hi, a = self._row_range or (0, self.ndof, 0)
+        m = len(g.nr)
+        it = index_dtype(max(self.nnz, m) + 1)       # (int32 throughout: ~8 node entries per particle)
+        indptr = np.asarray(g.indptr).astype(it)
+        cx, cy = g.has0[g.nc], g.has1[g.nc]
+        off = g.off.astype(it, copy=False)
+        lo_, hi_, a_ = it(lo), it(hi), it(a)
+
+        def first_slots(dof):           # the slots of column 0 of each entry in its row's DOF, if here
+            r = g.gdof[g.nr, dof].astype(it)
+            here = (r >= lo_) & (r < hi_)
+            r[~here] = 0
+            s = indptr[r]
+            s += off
+            s -= a_
+            return here, s
+        rx, sx = first_slots(0)
+        ry, sy = first_slots(1)
+        cxi = cx.astype(it)
+        full = rx & ry & cx & cy
+        nf = int(full.sum())
+        new = np.empty(m + 1, it)                     # node entries renumbered: the full ones first
+        new[:m][full] = np.arange(nf, dtype=it)
+        new[:m][~full] = np.arange(nf, m, dtype=it)
+        new[m] = m                                    # (a bond end without DOFs: a bin of its own)
+        step = sy[full] - sx[full]
+        sdt = np.uint8 if not len(step) or int(step.max()) < 256 else it
+        rest = [(np.flatnonzero(ok & ~full), slot, c) for ok, slot, c in
+                ((rx & cx, sx, 0), (rx & cy, sx + cxi, 1), (ry & cx, sy, 1), (ry & cy, sy + cxi, 2))]
+        b = g.b
+        e_pp = np.where(g.e_pp >= 0, g.e_pp, m).astype(it)
+        bn = np.empty((b, 4), it)
+        bn[:, 0] = new[e_pp[g.bi]]
+        bn[:, 1] = new[g.inv[:b]]
+        bn[:, 2] = new[g.inv[b:2 * b]]
+        bn[:, 3] = new[e_pp[g.bj]]
+        self._nodes = {
+            "bond_nodes": bn,
+            "count": m + 1,
+            "full_slot": sx[full],
+            "full_step": step.astype(sdt),
+            # the other slots of each component (xy and yx both of kxy): (slots, node entries)
+            "rest": [(np.concatenate([slot[e] for e, slot, cc in rest if cc == c]).astype(it),
+                      np.concatenate([new[e] for e, _, cc in rest if cc == c]).astype(it)) for c in range(3)],
+        }
+        g.__dict__.clear()                            # (no other pattern reads the graph: free it now)
+        self._graph = self._row_range = None
 
     def drop_element_map(self):
         """Free the map of element entries (``valid``, ``edof``) once the component map
         (:meth:`component_map`) is made: a problem assembles from that and ``slot``
         alone (228 + 71 B per particle at paper density)."""
         self.valid = self.edof = None
+        self._graph = None
 
     def assemble_components(self, k, take, coef, extra_values=None, diag_shift=0.0) -> np.ndarray:
         """CSR values from the stiffness components ``k`` (b, 3) of the bonds and a
         :meth:`component_map`: the same numbers as :meth:`values` of their tangents."""
-        flat = k.reshape(-1)
-
-        def weights(a, z):
-            w = flat.take(take[a:z])
-            w *= coef[a:z]
-            return w
-        return self.assemble(weights, extra_values, diag_shift)
+        w = k.reshape(-1).take(take)
+        w *= coef
+        if self._nodes is None:
+            return self.assemble(w, extra_values, diag_shift)
+        nd = self._nodes
+        data = np.zeros(self.nnz)
+        if len(self._lslots):
+            data[self._lslots] = np.bincount(self.slot, weights=w, minlength=len(self._lslots))
+        idx = nd["bond_nodes"].reshape(-1)
+        s, step = nd["full_slot"], nd["full_step"]
+        nf = len(s)
+        for c, (rest_slot, rest_node) in enumerate(nd["rest"]):
+            sums = np.bincount(idx, weights=np.multiply.outer(k[:, c], BLOCK_SIGN).reshape(-1), minlength=nd["count"])
+            full = sums[:nf]
+            if c == 0:
+                data[s] = full
+            elif c == 1:
+                data[s + 1] = full
+                data[s + step] = full
+            else:
+                data[s + step + 1] = full
+            data[rest_slot] = sums[rest_node]
+        return self._finish(data, extra_values, diag_shift)
 
     def values(self, ke: np.ndarray, extra_values=None, diag_shift=0.0) -> np.ndarray:
         """CSR value array from element tangents ``ke`` (b, 5, 5)."""
@@ -202,27 +273,8 @@ class Pattern:
 
     def assemble(self, weights, extra_values=None, diag_shift=0.0) -> np.ndarray:
         """CSR value array from the values of the element entries that land in the
-        matrix (``weights``, one per entry of ``valid``, in its order; or a function
-        ``weights(a, z)`` of the entries [a, z)).
-
-        A large pattern is summed by the chunks of :meth:`_chunk`: every value is the same
-        sum as in one pass, and the pass holds a chunk's weights and indices instead of
-        every entry's (at 10^6 particles 0.9 KB per particle less at the peak)."""
-        if not callable(weights):
-            w = weights
-            weights = lambda a, z: w[a:z]                      # noqa: E731
-        if self._bounds is None:
-            n = len(self.slot)
-            return self._finish(np.bincount(self.slot, weights=weights(0, n), minlength=self.nnz),
-                                extra_values, diag_shift)
-        data = np.zeros(self.nnz)
-        rel, slot, bounds, s0s = self._rel, self.slot, self._bounds, self._s0
-        for k in range(len(s0s)):
-            a, z, s0 = int(bounds[k]), int(bounds[k + 1]), int(s0s[k])
-            idx = rel[a:z] if rel is not None else slot[a:z] - slot.dtype.type(s0)
-            span = int(idx[-1]) + 1
-            data[s0:s0 + span] = np.bincount(idx, weights=weights(a, z), minlength=span)
-        return self._finish(data, extra_values, diag_shift)
+        matrix (``weights``, one per entry of ``valid``, in its order)."""
+        return self._finish(np.bincount(self.slot, weights=weights, minlength=self.nnz), extra_values, diag_shift)
 
     def _finish(self, data, extra_values, diag_shift):
         if extra_values is not None and len(self.extra_slot):

@@ -263,7 +263,7 @@ class TrussProblem(FullVectors, BondRows):
             if dm.ldof >= 0:
                 need.append([dm.ldof])
             self.needed = np.unique(np.concatenate(need)).astype(np.int64)
-        self._take, self._coef = self.pattern.component_map(local_shift)
+        self._take, self._coef = self.pattern.component_map(local_shift, nodes=True)
         self.pattern.drop_element_map()
 
     def strip(self):

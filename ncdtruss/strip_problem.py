@@ -191,7 +191,7 @@ class StripProblem(_StripSums, BondRows):
         full = Pattern.from_bonds(pi, pj, edof, self.gl, self.lloc, self.ndof_loc, extra)
         main = full.restrict(self.own_lo_loc, self.own_hi_loc)
         self._main = main
-        self._take, self._coef = main.component_map(ps)
+        self._take, self._coef = main.component_map(ps, nodes=True)
         main.drop_element_map()
         del full
         # L's row: this process's own seam pairs

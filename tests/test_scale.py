@@ -45,71 +45,73 @@ def test_graph_pattern_gives_the_matrix_of_the_entry_sort(control):
     assert np.array_equal(p.to_scipy(np.ones(p.nnz)).diagonal(), np.ones(p.ndof))  # diagonal present
 
 
-@pytest.mark.parametrize("control", ["stress", "strain"])
-def test_the_jacobian_summed_by_chunks_is_the_one_pass_sum(control, monkeypatch):
-    """A large pattern's values are summed by chunks of whole slots (Pattern.assemble):
-    with chunks of 97 entries (cut mid-slot, then moved to the slot's start) the values
-    are the one-pass bincount's bit for bit."""
-    import ncdtruss.assembly as assembly
+def _entry_and_node_maps(problem, rows=None):
+    """The Jacobian's CSR values (and kept map bytes) by the element-entry map and by the
+    node map, of the same pattern (restricted to ``rows``)."""
+    from ncdtruss.element import stiffness_components
 
-    sp, (problem, solver) = _equilibrium(12, control, linear="lu")
-    p = problem.pattern
-    assert p.sorted and np.all(np.diff(p.slot) >= 0) and len(p.slot) > 50 * 97 and p._bounds is None
-    q = problem.pack(sp.positions, sp.period0) * (1 + 1e-3 * np.random.default_rng(5).standard_normal(problem.ndof))
-    one = problem.jacobian_values(q, -0.01)
-    solver.destroy()
-    calls = []
-    bincount = np.bincount
-    monkeypatch.setattr(assembly, "CHUNK", 97)
-    _, (small, solver2) = _equilibrium(12, control, linear="lu")
-    monkeypatch.setattr(assembly.np, "bincount", lambda *a, **k: calls.append(1) or bincount(*a, **k))
-    chunked = small.jacobian_values(q, -0.01)
-    monkeypatch.undo()
-    solver2.destroy()
-    assert len(calls) > 50                       # it did go by chunks
-    assert np.array_equal(one, chunked)
-    # and the sums are the element tangents' (the plain scatter of every (5, 5) entry)
-    ke, extra = problem.tangents(q, -0.01)
-    ref = np.zeros(p.nnz)
-    rows = np.repeat(np.arange(p.ndof), np.diff(p.indptr))
-    where = {(int(r), int(c)): k for k, (r, c) in enumerate(zip(rows, p.cols))}
-    ed = problem.edof
-    for b in range(len(ed)):
-        for a in range(5):
-            for c in range(5):
-                if ed[b, a] >= 0 and ed[b, c] >= 0:
-                    ref[where[(int(ed[b, a]), int(ed[b, c]))]] += ke[b, a, c]
-    assert np.allclose(chunked - p._finish(np.zeros(p.nnz), extra, 0.0), ref, rtol=1e-12, atol=1e-12)
+    dm = problem.dm
+    extra = None
+    if len(problem.load_rows):
+        extra = np.column_stack([problem.load_rows, np.full(len(problem.load_rows), dm.ldof)])
+    rng = np.random.default_rng(5)
+    x = problem.base_x + 1e-3 * rng.standard_normal(problem.base_x.shape)
+    d, n, f = problem._local_bond_state(x, problem.base_period * (1 - 2e-3))
+    k = np.column_stack(stiffness_components(n[:, 0], n[:, 1], d, problem.lbd0, f, problem.c0))
+    out = []
+    for nodes in (False, True):
+        p = Pattern.from_bonds(problem.bi, problem.bj, problem.edof, dm.gdof, dm.ldof, dm.ndof, extra)
+        if rows is not None:
+            p = p.restrict(*rows)
+        take, coef = p.component_map(problem.bs, nodes=nodes)
+        p.drop_element_map()
+        kept = take.nbytes + coef.nbytes + p.slot.nbytes + sum(a.nbytes for a in (p._nodes or {}).values()
+                                                             if isinstance(a, np.ndarray))
+        ex = np.full(len(p.extra_slot), 0.37) if len(p.extra_slot) else None
+        out.append((p.assemble_components(k, take, coef, ex, 0.25), kept, p))
+    return out
 
 
 @pytest.mark.parametrize("control", ["stress", "strain"])
-@pytest.mark.parametrize("rel_limit", [1 << 16, 20])
-def test_a_large_patterns_16_bit_slots_give_the_same_jacobian(control, rel_limit, monkeypatch):
-    """A pattern of more than CHUNK entries keeps its slots relative to chunks of whole
-    slots, in 16 bits (Pattern._chunk): built so (CHUNK and SMALL_CHUNK made small), its
-    Jacobian is the full-slot pattern's bit for bit; and so is it where a chunk spans
-    more slots than REL_LIMIT (the slots are kept then)."""
+@pytest.mark.parametrize("rows", [None, "split"])
+def test_the_node_map_gives_the_entry_maps_jacobian_bit_for_bit(control, rows, monkeypatch):
+    """A large problem sums the particle blocks per node entry (Pattern.node_map) and fills
+    their 2 x 2 slots; the values are the element-entry map's bit for bit, with fixed DOFs
+    on the boundary rows, rattlers, the period's row and column, the load coupling and a
+    diagonal shift, and on rows cut through a particle (a partition's [7, ndof - 5)); and
+    the map it keeps is a third of the entry map's. (A small one keeps the entry map.)"""
     import ncdtruss.assembly as assembly
 
-    sp, (problem, solver) = _equilibrium(12, control, linear="lu")
-    q = problem.pack(sp.positions, sp.period0) * (1 + 1e-3 * np.random.default_rng(7).standard_normal(problem.ndof))
-    full = problem.jacobian_values(q, -0.01)
-    assert problem.pattern._rel is None
+    _, (small, solver) = _equilibrium(12, control, drop=0.2, linear="lu")
+    assert small.pattern._nodes is None and len(small.pattern.slot) < assembly.NODE_MAP_MIN_ENTRIES
     solver.destroy()
-    monkeypatch.setattr(assembly, "CHUNK", 200)
-    monkeypatch.setattr(assembly, "SMALL_CHUNK", 150)
-    monkeypatch.setattr(assembly, "REL_LIMIT", rel_limit)
-    sp2, (small, solver2) = _equilibrium(12, control, linear="lu")
+    monkeypatch.setattr(assembly, "NODE_MAP_MIN_ENTRIES", 0)
+    sp, (problem, solver) = _equilibrium(12, control, drop=0.2, linear="lu")
     try:
-        p = small.pattern
-        assert np.diff(p._bounds).max() <= 150 and len(p._s0) > 20   # chunks of at most 150 entries
-        if rel_limit == 1 << 16:
-            assert p._rel is not None and p.slot is None and p._rel.dtype == np.uint16
-        else:
-            assert p._rel is None and p.slot is not None
-        assert np.array_equal(small.jacobian_values(q, -0.01), full)
+        assert problem.pattern._nodes is not None          # what a large problem uses
+        cut = None if rows is None else (7, problem.ndof - 5)
+        (entry, entry_bytes, pe), (node, node_bytes, pn) = _entry_and_node_maps(problem, cut)
+        assert np.array_equal(entry.view(np.int64), node.view(np.int64))
+        nd = pn._nodes
+        assert len(nd["full_slot"]) > 0.8 * (len(nd["full_slot"]) + len(nd["rest"][0][0]))  # mostly 2 x 2 blocks
+        assert node_bytes < 0.35 * entry_bytes
+        # and they are the element tangents' scatter (a plain loop over every (5, 5) entry)
+        if rows is None:
+            q = problem.pack(sp.positions, sp.period0) * (1 + 1e-3 * np.random.default_rng(7).standard_normal(problem.ndof))
+            ke, extra = problem.tangents(q, -0.01)
+            p = problem.pattern
+            ref = np.zeros(p.nnz)
+            where = {(int(r), int(c)): i for i, (r, c) in enumerate(zip(p.rows, p.cols))}
+            ed = problem.edof
+            for b in range(len(ed)):
+                for a in range(5):
+                    for c in range(5):
+                        if ed[b, a] >= 0 and ed[b, c] >= 0:
+                            ref[where[(int(ed[b, a]), int(ed[b, c]))]] += ke[b, a, c]
+            got = problem.jacobian_values(q, -0.01) - p._finish(np.zeros(p.nnz), extra, 0.0)
+            assert np.allclose(got, ref, rtol=1e-12, atol=1e-12)
     finally:
-        solver2.destroy()
+        solver.destroy()
 
 
 @settings(max_examples=25, deadline=None, derandomize=True)
