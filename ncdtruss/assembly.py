@@ -437,3 +437,140 @@ class PetscMatrix:
         if self.mat is not None:
             self.mat.destroy()
             self.mat = None
+
+
+class _CSR:
+    """A CSR pattern of local rows (indptr, global cols) for :class:`PetscMatrix`."""
+
+    def __init__(self, indptr, cols, ndof):
+        self.indptr, self.cols, self.ndof = indptr, cols, int(ndof)
+        self.nnz = int(indptr[-1])
+
+
+class BorderedMatrix:
+    """The Jacobian of a problem with the period L free, under GAMG, as PETSc's MATNEST
+    [[A, b], [c, d]]: A the particle block (AIJ), b its column and c its row of L, d the
+    (L, L) entry. The field split then hands GAMG the block A itself instead of a copy of
+    it (MatCreateSubMatrix of a nest returns its block): 12 B per matrix entry less, and
+    no CSR of the whole Jacobian is kept (A's own arrays, the border's few entries).
+
+    ``set_values`` takes the CSR values of the Jacobian's pattern (``pattern``: its rows
+    [lo, hi) of ``rows``, global columns, L = ``ldof`` the last unknown) like
+    :class:`PetscMatrix`. :meth:`to_aij` makes an AIJ of the whole Jacobian instead (the
+    fallback to MUMPS, which factors AIJ only)."""
+
+    bordered = True
+
+    def __init__(self, pattern, ldof: int, comm=None, rows=None):
+        PETSc = get_petsc()
+        self.comm = comm = comm or PETSc.COMM_SELF
+        it = PETSc.IntType
+        n = int(pattern.ndof)
+        lo, hi = (0, n) if rows is None else (int(rows[0]), int(rows[1]))
+        self.local_rows, self.distributed = hi - lo, rows is not None and comm.getSize() > 1
+        indptr = np.asarray(pattern.indptr, np.int64)
+        cols = pattern.cols
+        self.ldof, self.n = int(ldof), n
+        self.owns_l = lo <= ldof < hi
+        mu = (hi - lo) - int(self.owns_l)                  # this process's particle rows
+        self.mu, self.end = mu, int(indptr[mu])
+        on_l = np.flatnonzero(cols[: self.end] == ldof)    # b: the last entry of a row, if any
+        brow = np.searchsorted(indptr, on_l, side="right") - 1
+        self._bpos = on_l
+        lrow = np.arange(self.end, int(indptr[-1]))        # the L row (its owner only)
+        self._dpos = lrow[cols[lrow] == ldof]
+        self._cpos = lrow[cols[lrow] != ldof]
+        bcount = np.bincount(brow, minlength=mu)
+        self._aptr = np.concatenate([[0], np.cumsum(np.diff(indptr[: mu + 1]) - bcount)]).astype(it)
+        keep = np.ones(self.end, bool)
+        keep[on_l] = False
+        self._acols = cols[: self.end][keep].astype(it)
+        del keep
+        self._bptr = np.concatenate([[0], np.cumsum(bcount)]).astype(it)
+        nl = int(self.owns_l)
+        self._cptr = np.array([0, len(self._cpos)] if nl else [0], it)
+        self._ccols = np.asarray(cols[self._cpos]).astype(it)
+        self._dptr = np.array([0, 1] if nl else [0], it)
+        u, l = (mu, n - 1), (nl, 1)
+        if self.distributed:
+            self._adata = None
+            A = PETSc.Mat().createAIJ((u, u), csr=(self._aptr, self._acols), comm=comm)
+        else:
+            self._adata = np.zeros(len(self._acols))
+            A = PETSc.Mat().createAIJWithArrays((u, u), csr=(self._aptr, self._acols, self._adata), comm=comm)
+        b = PETSc.Mat().createAIJ((u, l), csr=(self._bptr, np.zeros(len(on_l), it)), comm=comm)
+        c = PETSc.Mat().createAIJ((l, u), csr=(self._cptr, self._ccols), comm=comm)
+        d = PETSc.Mat().createAIJ((l, l), csr=(self._dptr, np.zeros(nl, it)), comm=comm)
+        self._blocks = [A, b, c, d]
+        for m in self._blocks:
+            m.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
+        self._nest = PETSc.Mat().createNest([[A, b], [c, d]], comm=comm)
+        self._aij = None
+        pattern.cols = None       # (not kept twice: to_aij makes the Jacobian's columns again)
+
+    @property
+    def mat(self):
+        return self._aij.mat if self._aij is not None else self._nest
+
+    def split_is(self):
+        """The nest's index sets of the particle unknowns and of L (this process's rows)."""
+        rows, _ = self._nest.getNestISs()
+        return rows[0], rows[1]
+
+    def set_values(self, data: np.ndarray) -> None:
+        if self._aij is not None:
+            return self._aij.set_values(data)
+        A, b, c, d = self._blocks
+        keep = np.ones(self.end, bool)
+        keep[self._bpos] = False
+        if self._adata is not None:
+            np.compress(keep, data[: self.end], out=self._adata)
+            A.stateIncrease()
+        else:
+            A.setValuesCSR(self._aptr, self._acols, np.compress(keep, data[: self.end]))
+            A.assemble()
+        del keep
+        for m, ptr, cols, pos in ((b, self._bptr, None, self._bpos), (c, self._cptr, self._ccols, self._cpos),
+                                  (d, self._dptr, None, self._dpos)):
+            m.setValuesCSR(ptr, np.zeros(len(pos), ptr.dtype) if cols is None else cols, data[pos])
+            m.assemble()
+        self._nest.assemble()
+        self._nest.stateIncrease()
+
+    def to_aij(self):
+        """Go on with an AIJ of the whole Jacobian (its values set by the next
+        :meth:`set_values`); the nest is destroyed."""
+        if self._aij is not None:
+            return
+        PETSc = get_petsc()
+        it = PETSc.IntType
+        mu, ldof = self.mu, self.ldof
+        counts = np.diff(self._aptr.astype(np.int64))
+        has_b = np.diff(self._bptr.astype(np.int64)) > 0
+        jcount = counts + has_b
+        indptr = np.concatenate([[0], np.cumsum(jcount)])
+        cols = np.empty(int(indptr[-1]) + (len(self._cpos) + 1 if self.owns_l else 0), it)
+        rows = np.repeat(np.arange(mu), counts)
+        t = np.arange(len(self._acols)) - self._aptr.astype(np.int64)[rows]
+        cols[indptr[rows] + t] = self._acols
+        cols[indptr[1:][has_b] - 1] = ldof
+        if self.owns_l:
+            cols[indptr[-1]:] = np.append(self._ccols, ldof)
+            indptr = np.append(indptr, len(cols))
+        pattern = _CSR(indptr.astype(it), cols, self.n)
+        self._aij = PetscMatrix(pattern, comm=self.comm, local_rows=self.local_rows if self.distributed else None)
+        self._nest.destroy()
+        for m in self._blocks:
+            m.destroy()
+        self._blocks, self._adata = [], None
+
+    def destroy(self):
+        if self._aij is not None:
+            self._aij.destroy()
+            self._aij = None
+        for m in self._blocks:
+            m.destroy()
+        self._blocks = []
+        if self._nest is not None:
+            self._nest.destroy()
+            self._nest = None

@@ -34,7 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._petsc import get_petsc, options_defaults
-from .assembly import PetscMatrix
+from .assembly import BorderedMatrix, PetscMatrix
 
 PREFIX = "ncd_"
 # Newton's tolerances: forces are O(c0 strain); quadratic convergence makes a tight
@@ -168,10 +168,13 @@ class KspSetup:
         PETSc = get_petsc()
         if self._is is None:
             p = self.problem
-            ulo, uhi = min(p.lo, p.nfree), min(p.hi, p.nfree)
-            owns = 1 if p.lo <= p.dm.ldof < p.hi else 0
-            self._is = (PETSc.IS().createStride(uhi - ulo, ulo, 1, comm=self.comm),
-                        PETSc.IS().createStride(owns, p.dm.ldof, 1, comm=self.comm))
+            if getattr(self.A, "bordered", False):
+                self._is = self.A.split_is()
+            else:
+                ulo, uhi = min(p.lo, p.nfree), min(p.hi, p.nfree)
+                owns = 1 if p.lo <= p.dm.ldof < p.hi else 0
+                self._is = (PETSc.IS().createStride(uhi - ulo, ulo, 1, comm=self.comm),
+                            PETSc.IS().createStride(owns, p.dm.ldof, 1, comm=self.comm))
             self._owned += list(self._is)
         return self._is
 
@@ -210,7 +213,12 @@ class KspSetup:
         return np.array([v.getArray() for v in ns.getVecs()]) if ns is not None else np.zeros((0, 0))
 
     def _fall_back(self, ksp):
-        """Switch ``ksp`` to MUMPS for the rest of this topology (after GAMG failed)."""
+        """Switch ``ksp`` to MUMPS for the rest of this topology (after GAMG failed); MUMPS
+        factors an AIJ matrix, so a nest (:class:`~ncdtruss.assembly.BorderedMatrix`) is
+        made one first (its values are set by the next Jacobian)."""
+        if getattr(self.A, "bordered", False) and self.A._aij is None:
+            self.A.to_aij()
+            self._snes.setJacobian(self._snes_jacobian, self.A.mat)
         ksp.setType("preonly")
         ksp.setTolerances(rtol=KSP_RTOL)
         self._use_mumps(ksp)
@@ -278,7 +286,11 @@ class NewtonSolver(KspSetup):
         PETSc = get_petsc()
         p = self.problem
         local = None if p.partition is None else p.hi - p.lo
-        self.A = PetscMatrix(p.pattern, comm=self.comm, local_rows=local)
+        if self.kind == "gamg" and p.dm.ldof >= 0:   # the field split's particle block without a copy
+            self.A = BorderedMatrix(p.pattern, p.dm.ldof, comm=self.comm,
+                                    rows=None if p.partition is None else (p.lo, p.hi))
+        else:
+            self.A = PetscMatrix(p.pattern, comm=self.comm, local_rows=local)
         self._xv, self._rv, self._bv, self._sv = self._vec(), self._vec(), self._vec(), self._vec()
         if p.partition is not None:
             self._xn = PETSc.Vec().createSeq(len(p.needed), comm=PETSc.COMM_SELF)
@@ -463,6 +475,8 @@ class NewtonSolver(KspSetup):
             failed = self.problem.any_true(failed)     # (every process takes the same branch)
             if failed and attempt == 0 and ksp.getType() != "preonly":
                 self._fall_back(ksp)
+                self.A.set_values(data)              # (a nest made AIJ has no values yet)
+                ksp.setOperators(self.A.mat)
                 continue
             break
         if failed:

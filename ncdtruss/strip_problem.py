@@ -208,6 +208,7 @@ class StripProblem(_StripSums, BondRows):
             self._lrow, lcols = None, np.zeros(0, np.int64)
         self._gather_lrow(lcols)
         self.pattern = self._rows_pattern(main)
+        main.cols = None          # (the pattern's global columns replace the local ones)
 
     def _global_cols(self, cols):
         cols = np.asarray(cols, np.int64)

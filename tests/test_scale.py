@@ -176,6 +176,42 @@ def test_failed_krylov_solve_falls_back_to_mumps():
         opts.delValue("ncd_ksp_max_it")
 
 
+def test_the_field_split_gets_the_particle_block_itself():
+    """Under GAMG with the period free the Jacobian is a nest [[A, b], [c, d]]
+    (assembly.BorderedMatrix): the field split's GAMG gets the block A itself, not a copy,
+    and the nest's values are the AIJ Jacobian's (its product with a vector the same to
+    rounding); after a fallback (to_aij) it is an AIJ of the same pattern again."""
+    from ncdtruss.assembly import BorderedMatrix
+
+    sp, (problem, solver) = _equilibrium(10, "stress", drop=0.1, linear="gamg")
+    _, (_, lu) = _equilibrium(10, "stress", drop=0.1, linear="lu")
+    try:
+        assert isinstance(solver.A, BorderedMatrix) and solver.A.mat.getType() == "nest"
+        q0 = problem.pack(sp.positions, sp.period0)
+        q, ok, _, _ = solver.solve(q0, -0.005)
+        assert ok
+        ku, kl = solver._snes.getKSP().getPC().getFieldSplitSubKSP()
+        A, _ = ku.getOperators()
+        assert A.handle == solver.A._blocks[0].handle and A.getSize() == (problem.nfree, problem.nfree)
+        data = problem.jacobian_values(q, -0.005)
+        lu.A.set_values(data)
+        solver.A.set_values(data)
+        x = np.random.default_rng(2).standard_normal(problem.ndof)
+        X, Y, Z = lu.A.mat.createVecRight(), lu.A.mat.createVecLeft(), lu.A.mat.createVecLeft()
+        X.setArray(x)
+        lu.A.mat.mult(X, Y)
+        solver.A.mat.mult(X, Z)
+        assert np.allclose(Z.getArray(), Y.getArray(), rtol=1e-13, atol=1e-13 * np.abs(Y.getArray()).max())
+        solver.A.to_aij()
+        solver.A.set_values(data)
+        assert solver.A.mat.getType() == "seqaij"
+        assert np.array_equal(solver.A.mat.getValuesCSR()[2], lu.A.mat.getValuesCSR()[2])
+        assert np.array_equal(solver.A.mat.getValuesCSR()[1], lu.A.mat.getValuesCSR()[1])
+    finally:
+        solver.destroy()
+        lu.destroy()
+
+
 def test_near_null_space_is_orthonormal_rigid_motion():
     sp, (problem, solver) = _equilibrium(8, "stress", drop=0.0, linear="gamg")
     assert problem.dm.ldof >= 0  # the period gets its own field: the modes live on the particles
