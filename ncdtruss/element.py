@@ -101,6 +101,23 @@ def stiffness_components(nx, ny, d, d0, f, c0=1.0):
     return a * xx + g * (1.0 - xx), a * xy + g * (0.0 - xy), a * yy + g * (1.0 - yy)
 
 
+def stiffness_component_array(nx, ny, d, d0, f, c0=1.0):
+    """:func:`stiffness_components` as one (b, 3) array, bit for bit, with two (b,)
+    temporaries instead of eight (the Jacobian's transient memory at 10^6 particles)."""
+    k = np.empty((len(d), 3))
+    a = np.divide(c0, d0)
+    g = np.divide(f, d)
+    t = np.empty(len(d))
+    for c, (p, q, one) in enumerate(((nx, nx, 1.0), (nx, ny, 0.0), (ny, ny, 1.0))):
+        out = k[:, c]
+        np.multiply(p, q, out=out)             # the direction product ...
+        np.subtract(one, out, out=t)
+        t *= g                                 # g (1 - xx) ...
+        out *= a                               # + a xx
+        out += t
+    return k
+
+
 # Each of the 25 entries of an element tangent (row-major on x_I, y_I, x_J, y_J, L) as
 # sign * k[component] * shift**power, k = (kxx, kxy, kyy) (see element_tangents)
 _R, _C = np.divmod(np.arange(25), 5)

@@ -27,7 +27,7 @@ from ._petsc import event
 from .assembly import Pattern, index_dtype
 from .bonds import decode_keys, pair_keys
 from .dofs import build_dofmap
-from .element import axial_force, element_forces, element_tangents, energy, geometry, stiffness_components
+from .element import axial_force, element_forces, element_tangents, energy, geometry, stiffness_component_array
 
 # Newton's absolute tolerance on |R|_2 (c0) at paper size; see TrussProblem.atol
 SNES_ATOL = 1e-12
@@ -373,7 +373,8 @@ class TrussProblem(FullVectors, BondRows):
         """
         with event("kernels"):   # each bond's three stiffness components, not its (5, 5) tangent
             d, n, f = self._local_bond_state(x, period)
-            k = np.column_stack(stiffness_components(n[:, 0], n[:, 1], d, self.lbd0, f, self.c0))
+            k = stiffness_component_array(n[:, 0], n[:, 1], d, self.lbd0, f, self.c0)
+            del d, n, f                          # (not held while the matrix is assembled)
             if self._pattern_rows is not None:   # a shared pattern: its pairs that are not bonds add zeros
                 kp = np.zeros((len(self._pattern_local_keys), 3))
                 kp[self._pattern_rows] = k

@@ -23,7 +23,7 @@ import numpy as np
 from ._petsc import event
 from .assembly import Pattern, index_dtype
 from .bonds import decode_keys, pair_keys
-from .element import element_forces, energy, geometry, stiffness_components
+from .element import element_forces, energy, geometry, stiffness_component_array
 from .problem import BondRows, newton_tolerances, residual_scatter
 
 
@@ -307,7 +307,8 @@ class StripProblem(_StripSums, BondRows):
 
     def _components(self, x, period):
         d, n, f = self._local_bond_state(x, period)
-        k = np.column_stack(stiffness_components(n[:, 0], n[:, 1], d, self.bd0, f, self.c0))
+        k = stiffness_component_array(n[:, 0], n[:, 1], d, self.bd0, f, self.c0)
+        del d, n, f
         if self._pattern_rows is not None:
             kp = np.zeros((len(self._pattern_keys), 3))
             kp[self._pattern_rows] = k

@@ -99,3 +99,8 @@ def test_tangent_entries_from_three_stiffness_components_equal_element_tangents(
     coef = TANGENT_SIGN * np.where(TANGENT_POWER == 0, 1.0, np.where(TANGENT_POWER == 1, sf, sf * sf))
     ke = element_tangents(n, d, d0, f, s, 1.7)
     assert np.array_equal((k[:, TANGENT_COMPONENT] * coef).reshape(b, 5, 5), ke)   # bit for bit
+    # and the (b, 3) array computed in place (the problems' Jacobian) is the same, bit for bit
+    from ncdtruss.element import stiffness_component_array
+
+    assert np.array_equal(stiffness_component_array(n[:, 0], n[:, 1], d, d0, f, 1.7).view(np.int64),
+                          k.view(np.int64))
