@@ -194,7 +194,10 @@ class VerletList:
         # the skin must keep each listed pair's image unique (R + skin < L/2)
         self.skin = min(self.skin_fraction * self.radius, 0.5 * (period / 2 - self.radius))
         i, j, s, _ = pairs_within(x, period, self.radius + self.skin)
-        self.i, self.j, self.s = i, j, s
+        # kept as int32 / int8 (9 instead of 24 B per listed pair; the pairs within the
+        # radius go out as int64, as pairs_within gives them)
+        it = np.int32 if len(x) < 2 ** 31 else np.int64
+        self.i, self.j, self.s = i.astype(it), j.astype(it), s.astype(np.int8)
         self.x_ref = np.array(x, dtype=float)
         self.period_ref = float(period)
         self.builds += 1
@@ -214,7 +217,8 @@ class VerletList:
         r = bond_vectors(x, period, self.i, self.j, self.s)
         d = np.hypot(r[:, 0], r[:, 1])
         keep = d <= self.radius
-        return self.i[keep], self.j[keep], self.s[keep], d[keep]
+        return (self.i[keep].astype(np.int64), self.j[keep].astype(np.int64), self.s[keep].astype(np.int64),
+                d[keep])
 
 
 def initial_bonds(x: np.ndarray, period: float, radius: float) -> Bonds:

@@ -120,7 +120,8 @@ class KspSetup:
         # The period L couples every unknown on the seam (a row and column of ~4 ny
         # entries) and spoils AMG's aggregation: AMG gets the particle block, L its own
         # one-unknown block, multiplicatively (block Gauss-Seidel). 23 instead of 35
-        # GMRES iterations at 1e5 particles.
+        # GMRES iterations at 1e5 particles. The matrix is then a nest
+        # (assembly.BorderedMatrix): the split's particle block is its block A, not a copy.
         pc.setType("fieldsplit")
         iu, il = self._split_is()
         pc.setFieldSplitIS(("u", iu), ("l", il))
