@@ -24,7 +24,7 @@ from .config import Config
 from .control import make_control
 from .moduli import initial_moduli, normalization
 from .outcomes import COMPLETED, INTERRUPTED, MECHANISM, SOLVER_FAILURE
-from .records import build_result, record_state
+from .records import build_result, initial_bond_stats, record_state
 from .schemes import SCHEMES
 from .specimen import Specimen, from_network, generate, read_positions
 from .stages import solve_at
@@ -88,6 +88,7 @@ class Run:
             self.topology.first_pattern = (self.initial_bonds, near)
         # largest move of one descent step: a small fraction of the smallest rest length
         b = self.initial_bonds
+        self.initial_stats = initial_bond_stats(sp, b)
         self.max_move = 0.05 * float(b.d0.min()) if len(b) else 0.05 * min(sp.ax, sp.ay)
         self.state = state if state is not None else RunState.initial(sp, self.initial_bonds)
         self.budget = Budget(cfg.scheme)
@@ -128,7 +129,7 @@ class Run:
     @property
     def bond_count(self) -> int:
         """Initial bonds of the whole specimen (what the estimates before a run count)."""
-        return len(self.initial_bonds)
+        return self.initial_stats["count"]
 
     @property
     def particle_count(self) -> int:
@@ -152,7 +153,7 @@ class Run:
     def direction_stats(self, events, records) -> dict:
         from .records import direction_stats
 
-        return direction_stats(self.specimen, self.initial_bonds, events, records)
+        return direction_stats(self.specimen, self.initial_stats["horizontal_fraction"], events, records)
 
     def _solver_keywords(self) -> dict:
         return dict(linear=self.cfg.solver.linear, direct_max_dofs=self.cfg.solver.direct_max_dofs, comm=self.comm)
@@ -224,6 +225,9 @@ class Run:
         try:
             if st.moduli is None:
                 self._moduli(st)
+            # the initial bonds are the state's until the first update (or the first
+            # pattern's): not kept beside the state's after it (initial_stats has the rest)
+            self.initial_bonds = None
             if first is not None:
                 first(self, st)
             self._history(st)

@@ -147,24 +147,34 @@ def events_arrays(events) -> dict:
     return out
 
 
-def direction_stats(specimen, initial_bonds, events, records) -> dict:
+def horizontal(specimen, i, j, s) -> np.ndarray:
+    """Which pairs are "horizontal" (|cos| > 1/sqrt 2) in the initial geometry."""
+    x0 = specimen.positions
+    r = x0[j] - x0[i]
+    r[:, 0] += s * specimen.period0
+    return np.abs(r[:, 0]) > np.abs(r[:, 1])
+
+
+def initial_bond_stats(specimen, b) -> dict:
+    """What a run's summary keeps of its initial bonds (the bonds themselves are dropped
+    once the run has started: 40 B per bond): their number, the shortest and longest rest
+    length, and the share of horizontal ones."""
+    return {"count": len(b), "d0_min": float(b.d0.min()) if len(b) else None,
+            "d0_max": float(b.d0.max()) if len(b) else None,
+            "horizontal_fraction": float(horizontal(specimen, b.i, b.j, b.shift).mean()) if len(b) else None}
+
+
+def direction_stats(specimen, horizontal_fraction, events, records) -> dict:
     """Loading-direction dependence of the events (paper 4.2, item 5): the share of
     "horizontal" bonds (|cos| > 1/sqrt 2 in the initial geometry) among all initial
-    bonds, among detached and among attached bonds; and the stress of the first
-    detachment (the onset of plasticity)."""
-    x0 = specimen.positions
-
-    def horizontal(i, j, s):
-        r = x0[j] - x0[i]
-        r[:, 0] += s * specimen.period0
-        return np.abs(r[:, 0]) > np.abs(r[:, 1])
-
-    b = initial_bonds
-    out = {"horizontal_bond_fraction": float(horizontal(b.i, b.j, b.shift).mean()) if len(b) else None}
+    bonds (``horizontal_fraction``, :func:`initial_bond_stats`), among detached and among
+    attached bonds; and the stress of the first detachment (the onset of plasticity)."""
+    out = {"horizontal_bond_fraction": horizontal_fraction}
     for kind in EVENT_KINDS:
         m = events["kind"] == kind if len(events["state"]) else np.zeros(0, bool)
         out[f"{kind}ed_horizontal_fraction"] = (
-            float(horizontal(events["i"][m], events["j"][m], events["shift"][m]).mean()) if m.any() else None)
+            float(horizontal(specimen, events["i"][m], events["j"][m], events["shift"][m]).mean())
+            if m.any() else None)
     det = records["detachments"] if len(records["state"]) else np.zeros(0)
     first = np.flatnonzero(det > 0)
     # the state before the first one that counts a detachment is where it happened
@@ -176,7 +186,7 @@ def summary(run, st, records, events, wall) -> dict:
     """The run's summary (summary.json): outcome, moduli, counts, final strains, energies."""
     e22, nu = st.moduli if st.moduli is not None else (math.nan, math.nan)
     last = st.records[-1] if st.records else None
-    cfg, ib = run.cfg, run.initial_bonds
+    cfg, ib = run.cfg, run.initial_stats
     s = {
         "outcome": st.outcome or RUNNING, "reason": st.reason, "scheme": cfg.scheme.name,
         "control": cfg.load.control, "particles": run.specimen.n,
@@ -184,8 +194,8 @@ def summary(run, st, records, events, wall) -> dict:
         "final_bonds": len(st.bonds), "E22": e22, "E22_norm": e22 / run.vfe if run.vfe > 0 else math.nan,
         "nu": nu, "VfE": run.vfe,
         # conditioning: the stiffest bond is c0/d0_min, the softest c0/d0_max
-        "min_rest_length": float(ib.d0.min()) if len(ib) else None,
-        "stiffness_contrast": float(ib.d0.max() / ib.d0.min()) if len(ib) else None,
+        "min_rest_length": ib["d0_min"],
+        "stiffness_contrast": ib["d0_max"] / ib["d0_min"] if ib["count"] else None,
         "detachments": st.detachments, "attachments": st.attachments, "states": len(st.records),
         "newton_iterations": st.newton_total, "rungs": st.rungs,
         # topologies whose iterative linear solve failed and went on with MUMPS

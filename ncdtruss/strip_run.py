@@ -279,6 +279,7 @@ class StripRun(Run):
         self.topology = StripTopology(sp, cfg.load.control, self.c0, cfg.solver, comm, self.radius)
         self.topology.first_pattern = (self.initial_bonds, near)
         b = self.initial_bonds
+        self.initial_stats = strip_initial_stats(sp, b)
         self.max_move = 0.05 * sp.allmin(float(b.d0.min()) if len(b) else math.inf)
         if not math.isfinite(self.max_move):
             self.max_move = 0.05 * min(sp.ax, sp.ay)
@@ -491,13 +492,9 @@ class StripRun(Run):
         if not getattr(self, "_at_end", False):
             return {"horizontal_bond_fraction": None, **{f"{k}ed_horizontal_fraction": None for k in EVENT_KINDS},
                     "first_detachment_sigma22": None}
-        v, b = self.view, self.initial_bonds
+        v, ib = self.view, self.initial_stats
         x0 = v.positions
-        r = x0[b.j] - x0[b.i]
-        r[:, 0] += b.shift * v.period0
-        own = v.owned_bonds(b)
-        hor = np.abs(r[:, 0]) > np.abs(r[:, 1])
-        nb, nh = v.allsum(int(own.sum())), v.allsum(int((hor & own).sum()))
+        nb, nh = v.allsum(ib["owned"]), v.allsum(ib["owned_horizontal"])
         out = {"horizontal_bond_fraction": nh / nb if nb else None}
         # the events' fractions from the initial geometry: each process its own events
         for kind, log in ((0, "detached"), (1, "attached")):
@@ -541,13 +538,26 @@ class StripRun(Run):
         s["distribution"] = "strips"
         s["final_bonds"] = int(st.records[-1]["bonds"]) if st.records else None
         if at_end:
-            v, d0 = self.view, self.initial_bonds.d0
-            lo = v.allmin(float(d0.min()) if len(d0) else math.inf)
-            hi = v.allmax(float(d0.max()) if len(d0) else -math.inf)
+            v, ib = self.view, self.initial_stats
+            lo = v.allmin(ib["d0_min"] if ib["count"] else math.inf)
+            hi = v.allmax(ib["d0_max"] if ib["count"] else -math.inf)
             s["min_rest_length"] = lo if math.isfinite(lo) else None
             s["stiffness_contrast"] = hi / lo if math.isfinite(lo) else None
             s["final_bonds"] = self.count_bonds(st.bonds)
         return res
+
+
+def strip_initial_stats(v, b) -> dict:
+    """:func:`~ncdtruss.records.initial_bond_stats` of a process's initial bonds ``b`` on
+    its strip ``v``, and its counts of the owned ones and of the horizontal among them
+    (the specimen's sums are made at the end of the run, :meth:`StripRun.direction_stats`)."""
+    r = v.positions[b.j] - v.positions[b.i]
+    r[:, 0] += b.shift * v.period0
+    own = v.owned_bonds(b)
+    hor = np.abs(r[:, 0]) > np.abs(r[:, 1])
+    return {"count": len(b), "d0_min": float(b.d0.min()) if len(b) else None,
+            "d0_max": float(b.d0.max()) if len(b) else None,
+            "owned": int(own.sum()), "owned_horizontal": int((hor & own).sum())}
 
 
 def serial_places(mpi, updates, keys, mask, count):

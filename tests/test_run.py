@@ -143,3 +143,31 @@ def test_strain_control_follows_past_the_peak():
     assert 0 < peak < len(s) - 1
     assert s[-1] > s[peak]                            # softening after the peak
     assert np.isclose(res["eps22"][-1], -0.04, rtol=1e-12)
+
+
+def test_the_initial_bonds_are_not_kept_beside_the_state():
+    """A run drops its initial bonds once it has started (the state's bonds are the only
+    bond set kept after the first update, 40 B per bond less); what the summary says of
+    them (count, rest lengths, horizontal share) is the bonds' own."""
+    import gc
+    import weakref
+
+    from ncdtruss.bonds import initial_bonds
+    from ncdtruss.driver import Run
+    from ncdtruss.execute import make_run
+    from ncdtruss.records import horizontal
+
+    cfg = small_config(nx=8, ny=8, load__increments=20, scheme__name="relaxed").validate()
+    r = make_run(cfg)
+    assert isinstance(r, Run)
+    first = weakref.ref(r.initial_bonds)
+    res = r.run()
+    gc.collect()
+    assert r.initial_bonds is None and res.summary["detachments"] > 0
+    assert first() is None                                 # freed once the state moved on
+    sp = r.specimen
+    b = initial_bonds(sp.positions, sp.period0, r.radius)
+    s = res.summary
+    assert s["initial_bonds"] == len(b) and s["min_rest_length"] == b.d0.min()
+    assert s["stiffness_contrast"] == b.d0.max() / b.d0.min()
+    assert s["horizontal_bond_fraction"] == horizontal(sp, b.i, b.j, b.shift).mean()
