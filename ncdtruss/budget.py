@@ -58,3 +58,65 @@ class Budget:
         if self.max_seconds and self.agree(time.perf_counter() - self.t0) > self.max_seconds:
             raise RunEnded(BUDGET, f"{self.max_seconds:g} s passed (scheme.max_seconds) at load {st.load:.6g}, "
                                    f"after {events} events; the records up to here are kept")
+
+
+# Peak memory per particle of a run (one loading increment of a lambda = 0.5 specimen at
+# 10^6 particles, benchmarks/memory.py, docs/scaling.md): GAMG on one process and summed
+# over two; MUMPS (strain control, LDL^T) on one process. More processes than two are
+# taken at the two-process sum; MUMPS under MPI at one process's times the same 1.45.
+PEAK_BYTES_PER_PARTICLE = {("gamg", 1): 3.4e3, ("gamg", 2): 4.9e3, ("mumps", 1): 6.8e3, ("mumps", 2): 9.9e3,
+                           ("lu", 1): 6.8e3}
+
+
+def estimate_peak_memory(kind: str, particles: int, processes: int = 1) -> float:
+    """About how many bytes a run of ``particles`` with linear solver ``kind`` (lu, mumps,
+    gamg) peaks at, summed over its ``processes`` (within ~20 %: the measured constants
+    of :data:`PEAK_BYTES_PER_PARTICLE`, which grow a little with the bonds per particle)."""
+    per = PEAK_BYTES_PER_PARTICLE.get((kind, min(int(processes), 2)), PEAK_BYTES_PER_PARTICLE[("gamg", 2)])
+    return per * int(particles)
+
+
+def available_memory():
+    """Bytes this machine can still give (MemAvailable of /proc/meminfo), or None where
+    that cannot be read."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024.0
+    except OSError:
+        return None
+    return None
+
+
+def memory_check(kind: str, particles: int, mpi=None, available=None) -> str:
+    """'' if a run of ``particles`` with linear solver ``kind`` fits in the memory
+    available (:func:`estimate_peak_memory` against :func:`available_memory` plus what
+    the processes hold already, on each node: the processes of ``mpi`` that share one),
+    else what it needs against what there is (worst node). Collective over ``mpi``.
+    ``available``: the bytes free on this node (tests)."""
+    import resource
+
+    size = 1 if mpi is None else mpi.Get_size()
+    node = None
+    if size > 1:
+        from mpi4py import MPI
+
+        node = mpi.Split_type(MPI.COMM_TYPE_SHARED)
+    on_node = 1 if node is None else node.Get_size()
+    need = estimate_peak_memory(kind, particles, size)
+    free = available_memory() if available is None else float(available)
+    held = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024.0 * on_node
+    ratio = need / size * on_node / (free + held) if free is not None else 0.0
+    if node is not None:
+        node.Free()
+        from mpi4py import MPI
+
+        ratio = mpi.allreduce(ratio, op=MPI.MAX)
+    if ratio < 0.9:
+        return ""
+    per = estimate_peak_memory(kind, 1, size)
+    where = "" if size == 1 else f" on {size} processes"
+    return (f"this run needs about {need / 1e9:.1f} GB ({per / 1e3:.1f} kB per particle for {int(particles):,} "
+            f"particles with {kind}{where}, measured at 10^6 here), {ratio:.1f} x the memory available"
+            + (" on a node" if size > 1 else ""))

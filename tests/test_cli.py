@@ -196,3 +196,25 @@ def test_dense_slips_are_announced_with_an_estimate(tmp_path):
     assert len(line) == 1 and "scheme.max_events = 2000" in line[0]
     est = int(line[0].split("about ")[1].split(" attach")[0].replace(",", ""))
     assert est > 20000
+
+
+def test_a_run_too_large_for_the_memory_is_announced_before_it_starts(tmp_path, capsys, monkeypatch):
+    """A run whose estimated peak (budget.estimate_peak_memory, the constants measured at
+    10^6) exceeds what the machine has available is told so before the specimen is made;
+    it still runs. 10^7 particles on two processes under GAMG: ~49 GB, against 24 GB."""
+    import ncdtruss.budget as budget
+
+    assert budget.estimate_peak_memory("gamg", 10 ** 7, 2) == pytest.approx(49e9)
+    assert budget.estimate_peak_memory("gamg", 10 ** 6, 1) < budget.estimate_peak_memory("mumps", 10 ** 6, 1)
+    said = budget.memory_check("gamg", 10 ** 7, None, available=24e9)
+    assert "needs about 34.0 GB" in said and "3.4 kB per particle" in said
+    assert budget.memory_check("gamg", 10 ** 4, None, available=24e9) == ""
+    # a small run on a machine with 1 MB free, were each particle to take 10 MB
+    monkeypatch.setattr(budget, "available_memory", lambda: 1e6)
+    monkeypatch.setattr(budget, "PEAK_BYTES_PER_PARTICLE", {k: 1e7 for k in budget.PEAK_BYTES_PER_PARTICLE})
+    assert main(["run", "--set", "load.increments=2", "-o", str(tmp_path / "m")]) == 0
+    err = capsys.readouterr().err
+    assert "needs about" in err and "expect it to be killed for memory" in err
+    monkeypatch.setattr(budget, "available_memory", lambda: None)    # cannot be told: nothing said
+    assert main(["run", "--set", "load.increments=2", "-o", str(tmp_path / "n")]) == 0
+    assert "needs about" not in capsys.readouterr().err

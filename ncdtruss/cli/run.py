@@ -159,7 +159,13 @@ def main(args, petsc_args):
     observers = make_observers(cfg, args) if root else \
         [RunWriter(outdir, cfg, cfg.output.checkpoint_every, cfg.output.flush_seconds, root=False)] + \
         observers_for(cfg, outdir)
+    s = cfg.specimen
+    generated = not (args.restart or s.positions or s.network)
+    if generated:   # before the specimen is made (10^7 particles take minutes and GB to make)
+        _say_memory(cfg, s.nx * s.ny, world, root)
     run = restore(args.restart, observers, comm=comm) if args.restart else make_run(cfg, observers, comm, outdir=outdir)
+    if not generated:
+        _say_memory(cfg, run.particle_count, world, root)
     if root and not args.quiet:
         _say_series_size(cfg, run)
         _say_events(cfg, run)
@@ -193,6 +199,21 @@ def _events(cfg, run) -> int:
 
     # the initial modulus of the infinite lambda = 0 lattice (sqrt 2 c0/ax): an order of magnitude
     return estimate_events(cfg, run.bond_count, math.sqrt(2.0) * cfg.material.c0 / cfg.specimen.ax)
+
+
+def _say_memory(cfg, particles, world, root):
+    """Before a run that would not fit: what it needs (:func:`~ncdtruss.budget.memory_check`)
+    against what each node has available, as a warning (collective: every process calls it)."""
+    from ..budget import memory_check
+    from ..newton import linear_kind
+
+    kind = linear_kind(cfg.solver.linear, 2 * int(particles), int(cfg.solver.direct_max_dofs), world.getSize())
+    said = memory_check(kind, particles, world.tompi4py())
+    if root and said:
+        other = "" if kind == "gamg" else ", or --set solver.linear=gamg (less memory than a direct solver)"
+        print(f"ncdtruss: {said}; expect it to be killed for memory (the records are written as it goes, "
+              f"output.flush_seconds); use more nodes (mpiexec -n K) or a smaller specimen{other} "
+              "(docs/scaling.md, memory)", file=sys.stderr)
 
 
 def _say_events(cfg, run):
