@@ -399,6 +399,52 @@ class _NodeGraph:
         return dg
 
 
+class _SplitRows:
+    """An MPIAIJ matrix on this object's own arrays (``MatCreateMPIAIJWithSplitArrays``:
+    PETSc uses them, no copy): local CSR rows with global columns cut into the diagonal
+    block (columns [c0, c1), this process's) and the rest, each entry's part kept as one
+    byte (``code``: 0 diagonal, 1 off-diagonal, 2 not in the matrix). ``set_values``
+    writes a CSR value array of those rows into the two value arrays in place."""
+
+    def __init__(self, indptr, cols, c0, c1, size, comm, drop=None):
+        PETSc = get_petsc()
+        it = PETSc.IntType
+        indptr = np.asarray(indptr, np.int64)
+        m = len(indptr) - 1
+        end = int(indptr[-1])
+        cols = np.asarray(cols[:end])
+        code = np.where((cols >= c0) & (cols < c1), 0, 1).astype(np.uint8)
+        if drop is not None:
+            code[cols == drop] = 2
+        rows = np.repeat(np.arange(m, dtype=it), np.diff(indptr))
+        parts = []
+        for c in (0, 1):
+            on = code == c
+            ptr = np.concatenate([[0], np.cumsum(np.bincount(rows[on], minlength=m))]).astype(it)
+            j = cols[on].astype(it)
+            if c == 0:
+                j -= it(c0)
+            parts.append((ptr, j, np.zeros(len(j))))
+        del rows
+        self.code, self.end = code, end
+        (_, _, self._da), (_, _, self._oa) = parts
+        self.mat = PETSc.Mat().createAIJWithArrays(size, csr=tuple(parts), comm=comm)
+        self.mat.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
+        self._keep = parts        # (PETSc reads these arrays; the off-diagonal columns it compacts in place)
+
+    def set_values(self, data):
+        head = data[: self.end]
+        np.compress(self.code == 0, head, out=self._da)
+        np.compress(self.code == 1, head, out=self._oa)
+        self.mat.assemble()
+
+
+def _row_start(comm, local_rows: int) -> int:
+    """The first global row of this process's ``local_rows`` (an exclusive scan)."""
+    lo = comm.tompi4py().exscan(int(local_rows))
+    return int(lo or 0)
+
+
 class PetscMatrix:
     """A PETSc AIJ matrix with a fixed pattern, filled from CSR value arrays."""
 
@@ -409,16 +455,19 @@ class PetscMatrix:
         comm = comm or PETSc.COMM_SELF
         self.pattern = pattern
         it = PETSc.IntType
-        self._indptr = pattern.indptr.astype(it)
-        self._indices = pattern.cols.astype(it, copy=False)
         n = pattern.ndof
         if local_rows is not None:
-            # distributed: local CSR rows, global columns (setValuesCSR adds the row offset)
-            size = ((int(local_rows), n), (int(local_rows), n))
+            # distributed: an MPIAIJ on this object's split arrays (no copy by PETSc)
+            m = int(local_rows)
+            lo = _row_start(comm, m)
+            self._split = _SplitRows(pattern.indptr, pattern.cols, lo, lo + m, ((m, n), (m, n)), comm)
             self._data = None
-            self.mat = PETSc.Mat().createAIJ(size, csr=(self._indptr, self._indices), comm=comm)
-            self.mat.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
+            self.mat = self._split.mat
+            pattern.cols = None       # (the split arrays hold the columns)
             return
+        self._split = None
+        self._indptr = pattern.indptr.astype(it)
+        self._indices = pattern.cols.astype(it, copy=False)
         # one process: a SeqAIJ on this object's own CSR arrays (PETSc uses them, no copy;
         # 375 B per particle at paper density), its values written in place
         self._data = np.zeros(pattern.nnz)
@@ -430,8 +479,7 @@ class PetscMatrix:
             self._data[:] = data
             self.mat.stateIncrease()       # (PETSc's solvers see new values)
         else:
-            self.mat.setValuesCSR(self._indptr, self._indices, data)
-            self.mat.assemble()
+            self._split.set_values(data)
 
     def destroy(self):
         if self.mat is not None:
@@ -482,19 +530,22 @@ class BorderedMatrix:
         self._cpos = lrow[cols[lrow] != ldof]
         bcount = np.bincount(brow, minlength=mu)
         self._aptr = np.concatenate([[0], np.cumsum(np.diff(indptr[: mu + 1]) - bcount)]).astype(it)
-        keep = np.ones(self.end, bool)
-        keep[on_l] = False
-        self._acols = cols[: self.end][keep].astype(it)
-        del keep
+        if not self.distributed:
+            keep = np.ones(self.end, bool)
+            keep[on_l] = False
+            self._acols = cols[: self.end][keep].astype(it)
+            del keep
         self._bptr = np.concatenate([[0], np.cumsum(bcount)]).astype(it)
         nl = int(self.owns_l)
         self._cptr = np.array([0, len(self._cpos)] if nl else [0], it)
         self._ccols = np.asarray(cols[self._cpos]).astype(it)
         self._dptr = np.array([0, 1] if nl else [0], it)
         u, l = (mu, n - 1), (nl, 1)
-        if self.distributed:
+        if self.distributed:        # A on split arrays (no copy by PETSc), written from the rows in place
             self._adata = None
-            A = PETSc.Mat().createAIJ((u, u), csr=(self._aptr, self._acols), comm=comm)
+            self._asplit = _SplitRows(indptr[: mu + 1], cols, lo, lo + mu, (u, u), comm, drop=ldof)
+            A = self._asplit.mat
+            self._acols = None
         else:
             self._adata = np.zeros(len(self._acols))
             A = PETSc.Mat().createAIJWithArrays((u, u), csr=(self._aptr, self._acols, self._adata), comm=comm)
@@ -521,15 +572,14 @@ class BorderedMatrix:
         if self._aij is not None:
             return self._aij.set_values(data)
         A, b, c, d = self._blocks
-        keep = np.ones(self.end, bool)
-        keep[self._bpos] = False
         if self._adata is not None:
+            keep = np.ones(self.end, bool)
+            keep[self._bpos] = False
             np.compress(keep, data[: self.end], out=self._adata)
+            del keep
             A.stateIncrease()
         else:
-            A.setValuesCSR(self._aptr, self._acols, np.compress(keep, data[: self.end]))
-            A.assemble()
-        del keep
+            self._asplit.set_values(data)
         for m, ptr, cols, pos in ((b, self._bptr, None, self._bpos), (c, self._cptr, self._ccols, self._cpos),
                                   (d, self._dptr, None, self._dpos)):
             m.setValuesCSR(ptr, np.zeros(len(pos), ptr.dtype) if cols is None else cols, data[pos])
@@ -545,14 +595,17 @@ class BorderedMatrix:
         PETSc = get_petsc()
         it = PETSc.IntType
         mu, ldof = self.mu, self.ldof
+        acols = self._acols
+        if acols is None:         # (MPI: the split arrays' off-diagonal columns are PETSc's now)
+            acols = self._blocks[0].getValuesCSR()[1].astype(it)
         counts = np.diff(self._aptr.astype(np.int64))
         has_b = np.diff(self._bptr.astype(np.int64)) > 0
         jcount = counts + has_b
         indptr = np.concatenate([[0], np.cumsum(jcount)])
         cols = np.empty(int(indptr[-1]) + (len(self._cpos) + 1 if self.owns_l else 0), it)
         rows = np.repeat(np.arange(mu), counts)
-        t = np.arange(len(self._acols)) - self._aptr.astype(np.int64)[rows]
-        cols[indptr[rows] + t] = self._acols
+        t = np.arange(len(acols)) - self._aptr.astype(np.int64)[rows]
+        cols[indptr[rows] + t] = acols
         cols[indptr[1:][has_b] - 1] = ldof
         if self.owns_l:
             cols[indptr[-1]:] = np.append(self._ccols, ldof)
@@ -562,7 +615,7 @@ class BorderedMatrix:
         self._nest.destroy()
         for m in self._blocks:
             m.destroy()
-        self._blocks, self._adata = [], None
+        self._blocks, self._adata, self._asplit = [], None, None
 
     def destroy(self):
         if self._aij is not None:

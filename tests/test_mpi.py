@@ -408,3 +408,15 @@ def test_every_collective_decision_at_once_on_strips(tmp_path):
     assert np.allclose(np.asarray(x.points), np.asarray(y.points), rtol=1e-8, atol=1e-10)
     for name in ("bond_i", "bond_j", "bond_shift", "born"):
         assert np.array_equal(np.asarray(x.cell_data[name]), np.asarray(y.cell_data[name])), name
+
+
+def test_a_failed_krylov_solve_on_strips_falls_back_to_mumps_with_the_serial_answer(tmp_path):
+    """GAMG that cannot converge (one Krylov iteration) on 2 ranks: every topology falls
+    back to MUMPS, its nest made an AIJ on split arrays (assembly.BorderedMatrix.to_aij,
+    _SplitRows), and the run is the serial LU run's."""
+    sets = ["specimen.nx=12", "specimen.ny=12", "load.increments=10", "scheme.name=relaxed"]
+    _run(tmp_path / "serial", sets + ["solver.linear=lu"])
+    _run(tmp_path / "mpi", sets + ["solver.linear=gamg"], ranks=2, args=("-ncd_ksp_max_it", "1"))
+    assert read_summary(str(tmp_path / "mpi"))["linear_fallbacks"] > 0
+    assert_same_records(read_records(str(tmp_path / "serial")), read_records(str(tmp_path / "mpi")))
+    assert_same_events(tmp_path / "serial", tmp_path / "mpi")
