@@ -2,14 +2,18 @@
 
 The sparsity pattern and the scatter map (element entry → CSR slot) are built once per
 topology in numpy; each Newton iteration only sums the element values into the CSR
-value array (``numpy.bincount`` on the slot map) and hands it to PETSc:
+value array and hands it to PETSc. A large problem sums its particle blocks per node
+entry instead of per element entry (:meth:`Pattern.node_map`: 95 instead of 400 B per
+particle kept). The matrix:
 
 * on one process a SeqAIJ made on the pattern's own CSR arrays
   (``createAIJWithArrays``: PETSc reads them, no copy of the matrix), the values written
   into its array in place;
-* under MPI ``createAIJ(csr=(indptr, indices))`` for this process's rows and
-  ``setValuesCSR`` per iteration (an MPIAIJ keeps its own diagonal and off-diagonal
-  blocks).
+* under MPI an MPIAIJ on this process's own diagonal- and off-diagonal-block arrays
+  (:class:`_SplitRows`, ``MatCreateMPIAIJWithSplitArrays``), written in place too;
+* under GAMG with the period free a MATNEST of the particle block and the period's row
+  and column (:class:`BorderedMatrix`), so that the field split's GAMG works on the
+  block itself, not on a copy.
 
 Fixed DOFs are eliminated (mapped to −1) and dropped from the pattern; every unknown
 has a diagonal entry so that PETSc's LU never meets a structurally missing pivot.
