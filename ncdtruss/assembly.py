@@ -191,7 +191,8 @@ class Pattern:
         g = self._graph
         lo, hi, a = self._row_range or (0, self.ndof, 0)
         m = len(g.nr)
-        it = index_dtype(max(self.nnz, m) + 1)       # (int32 throughout: ~8 node entries per particle)
+        # (int32 throughout where the whole pattern's slots fit: ~8 node entries per particle)
+        it = index_dtype(max(self.nnz, int(g.indptr[-1]), m) + 1)
         indptr = np.asarray(g.indptr).astype(it)
         cx, cy = g.has0[g.nc], g.has1[g.nc]
         off = g.off.astype(it, copy=False)

@@ -164,6 +164,14 @@ class KspSetup:
         prefix = ksp.getOptionsPrefix()
         return options_defaults(prefix, {"mat_mumps_icntl_7": "2"} if prefix in self._amf else {})
 
+    def _field_split_kept(self) -> bool:
+        """Whether the KSPs keep the field split under GAMG (no -ncd_pc_type or
+        -ncd_descent_pc_type of another kind): only a field split takes the nest of
+        :class:`~ncdtruss.assembly.BorderedMatrix` (other PCs want an AIJ)."""
+        PETSc = get_petsc()
+        return all(PETSc.Options(self.prefix + sub).getString("pc_type", "fieldsplit") == "fieldsplit"
+                   for sub in ("", "descent_"))
+
     def _split_is(self):
         """Index sets of the particle unknowns and of the period, rows of this process."""
         PETSc = get_petsc()
@@ -220,6 +228,7 @@ class KspSetup:
         if getattr(self.A, "bordered", False) and self.A._aij is None:
             self.A.to_aij()
             self._snes.setJacobian(self._snes_jacobian, self.A.mat)
+            self._factored = False    # (the new matrix holds no Jacobian: no chord step on it)
         ksp.setType("preonly")
         ksp.setTolerances(rtol=KSP_RTOL)
         self._use_mumps(ksp)
@@ -287,7 +296,8 @@ class NewtonSolver(KspSetup):
         PETSc = get_petsc()
         p = self.problem
         local = None if p.partition is None else p.hi - p.lo
-        if self.kind == "gamg" and p.dm.ldof >= 0:   # the field split's particle block without a copy
+        if self.kind == "gamg" and p.dm.ldof >= 0 and self._field_split_kept():
+            # the field split's particle block without a copy
             self.A = BorderedMatrix(p.pattern, p.dm.ldof, comm=self.comm,
                                     rows=None if p.partition is None else (p.lo, p.hi))
         else:

@@ -176,6 +176,45 @@ def test_failed_krylov_solve_falls_back_to_mumps():
         opts.delValue("ncd_ksp_max_it")
 
 
+def test_a_fallback_after_a_converged_solve_solves_again():
+    """GAMG failing on a later solve of a topology (where Newton may keep its Jacobian):
+    the nest made an AIJ has no Jacobian yet, so the retry assembles one instead of
+    taking a chord step on it (it would "converge" without moving), and each later solve
+    on the topology reaches equilibrium and follows the load."""
+    sp, (problem, solver) = _equilibrium(10, "stress", drop=0.0, linear="gamg")
+    try:
+        q, ok, _, _ = solver.solve(problem.pack(sp.positions, sp.period0), -0.002)
+        assert ok and not solver.fell_back
+        solver._snes.getKSP().setTolerances(max_it=1)      # GAMG cannot converge from here on
+        for sigma in (-0.004, -0.006):
+            q2, ok, _, _ = solver.solve(q, sigma)
+            assert ok and solver.fell_back and solver.A.mat.getType() == "seqaij"
+            assert np.abs(problem.residual(q2, sigma)).max() < 1e-10
+            assert np.abs(q2 - q).max() > 1e-3                  # it moved with the load
+            q = q2
+    finally:
+        solver.destroy()
+
+
+@pytest.mark.parametrize("option", ["ncd_pc_type", "ncd_descent_pc_type"])
+def test_a_pc_chosen_on_the_command_line_gets_an_aij_matrix(option):
+    """-ncd_pc_type (or the descent path's) of another kind than the field split: the
+    Jacobian stays an AIJ (a nest takes only a field split) and the solve converges."""
+    from ncdtruss import init_petsc as get_petsc
+    from ncdtruss.assembly import PetscMatrix
+
+    opts = get_petsc().Options()
+    opts[option] = "lu"
+    try:
+        sp, (problem, solver) = _equilibrium(10, "stress", drop=0.0, linear="gamg")
+        q, ok, _, _ = solver.solve(problem.pack(sp.positions, sp.period0), -0.002)
+        assert isinstance(solver.A, PetscMatrix) and ok
+        assert np.abs(problem.residual(q, -0.002)).max() < 1e-10
+        solver.destroy()
+    finally:
+        opts.delValue(option)
+
+
 def test_the_field_split_gets_the_particle_block_itself():
     """Under GAMG with the period free the Jacobian is a nest [[A, b], [c, d]]
     (assembly.BorderedMatrix): the field split's GAMG gets the block A itself, not a copy,
