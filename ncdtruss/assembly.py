@@ -50,6 +50,7 @@ class Pattern:
     _graph = None       # the particle graph of from_bonds, until node_map has used it
     _row_range = None   # (lo, hi, first slot) of a restricted pattern's rows
     _nodes = None       # the node map (node_map): the particle blocks by node entry
+    _extra_slots = None  # (the load coupling's distinct slots, and where each entry goes)
 
     def __init__(self, edof: np.ndarray, ndof: int, extra=None):
         self.ndof = int(ndof)
@@ -283,7 +284,12 @@ class Pattern:
 
     def _finish(self, data, extra_values, diag_shift):
         if extra_values is not None and len(self.extra_slot):
-            data += np.bincount(self.extra_slot, weights=extra_values, minlength=self.nnz)
+            # the load coupling's few slots only (a bincount of every slot would hold a second
+            # value array; the sums are the same: nothing else is added, and no value is -0)
+            if self._extra_slots is None:
+                self._extra_slots = np.unique(self.extra_slot, return_inverse=True)
+            u, inv = self._extra_slots
+            data[u] += np.bincount(inv, weights=extra_values, minlength=len(u))
         if diag_shift:
             data[self.diag_slot] += diag_shift
         return data
