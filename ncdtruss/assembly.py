@@ -560,9 +560,11 @@ class BorderedMatrix:
         else:
             self._adata = np.zeros(len(self._acols))
             A = PETSc.Mat().createAIJWithArrays((u, u), csr=(self._aptr, self._acols, self._adata), comm=comm)
-        b = PETSc.Mat().createAIJ((u, l), csr=(self._bptr, np.zeros(len(on_l), it)), comm=comm)
-        c = PETSc.Mat().createAIJ((l, u), csr=(self._cptr, self._ccols), comm=comm)
-        d = PETSc.Mat().createAIJ((l, l), csr=(self._dptr, np.zeros(nl, it)), comm=comm)
+        # the border's blocks: (CSR row pointers, columns, where their values are in the rows)
+        self._border = ((self._bptr, np.zeros(len(on_l), it), on_l), (self._cptr, self._ccols, self._cpos),
+                        (self._dptr, np.zeros(nl, it), self._dpos))
+        b, c, d = (PETSc.Mat().createAIJ(sz, csr=(ptr, cols), comm=comm)
+                   for sz, (ptr, cols, _) in zip(((u, l), (l, u), (l, l)), self._border))
         self._blocks = [A, b, c, d]
         for m in self._blocks:
             m.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
@@ -591,9 +593,8 @@ class BorderedMatrix:
             A.stateIncrease()
         else:
             self._asplit.set_values(data)
-        for m, ptr, cols, pos in ((b, self._bptr, None, self._bpos), (c, self._cptr, self._ccols, self._cpos),
-                                  (d, self._dptr, None, self._dpos)):
-            m.setValuesCSR(ptr, np.zeros(len(pos), ptr.dtype) if cols is None else cols, data[pos])
+        for m, (ptr, cols, pos) in zip((b, c, d), self._border):
+            m.setValuesCSR(ptr, cols, data[pos])
             m.assemble()
         self._nest.assemble()
         self._nest.stateIncrease()

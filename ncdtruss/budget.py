@@ -102,7 +102,7 @@ def memory_check(kind: str, particles: int, mpi=None, available=None) -> str:
     if size > 1:
         from mpi4py import MPI
 
-        node = mpi.Split_type(MPI.COMM_TYPE_SHARED)
+        node = mpi.Split_type(MPI.COMM_TYPE_SHARED)     # the processes on this one's node
     on_node = 1 if node is None else node.Get_size()
     need = estimate_peak_memory(kind, particles, size)
     free = available_memory() if available is None else float(available)
@@ -110,8 +110,6 @@ def memory_check(kind: str, particles: int, mpi=None, available=None) -> str:
     ratio = need / size * on_node / (free + held) if free is not None else 0.0
     if node is not None:
         node.Free()
-        from mpi4py import MPI
-
         ratio = mpi.allreduce(ratio, op=MPI.MAX)
     if ratio < 0.9:
         return ""

@@ -155,13 +155,20 @@ def horizontal(specimen, i, j, s) -> np.ndarray:
     return np.abs(r[:, 0]) > np.abs(r[:, 1])
 
 
-def initial_bond_stats(specimen, b) -> dict:
+def initial_bond_stats(specimen, b, owned=None) -> dict:
     """What a run's summary keeps of its initial bonds (the bonds themselves are dropped
     once the run has started: 40 B per bond): their number, the shortest and longest rest
-    length, and the share of horizontal ones."""
-    return {"count": len(b), "d0_min": float(b.d0.min()) if len(b) else None,
-            "d0_max": float(b.d0.max()) if len(b) else None,
-            "horizontal_fraction": float(horizontal(specimen, b.i, b.j, b.shift).mean()) if len(b) else None}
+    length, and the share of horizontal ones; with ``owned`` (a strip's mask of the bonds
+    it counts) the counts of those and of the horizontal among them instead of the share
+    (summed over the processes at the end)."""
+    hor = horizontal(specimen, b.i, b.j, b.shift)
+    out = {"count": len(b), "d0_min": float(b.d0.min()) if len(b) else None,
+           "d0_max": float(b.d0.max()) if len(b) else None}
+    if owned is None:
+        out["horizontal_fraction"] = float(hor.mean()) if len(b) else None
+    else:
+        out["owned"], out["owned_horizontal"] = int(owned.sum()), int((hor & owned).sum())
+    return out
 
 
 def direction_stats(specimen, horizontal_fraction, events, records) -> dict:

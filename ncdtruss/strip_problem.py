@@ -21,19 +21,18 @@ from __future__ import annotations
 import numpy as np
 
 from ._petsc import event
-from .assembly import Pattern, index_dtype
+from .assembly import _CSR, Pattern, index_dtype
 from .bonds import decode_keys, pair_keys
 from .element import element_forces, energy, geometry, stiffness_component_array
 from .problem import BondRows, newton_tolerances, residual_scatter
 
 
-class _Rows:
+class _Rows(_CSR):
     """The CSR pattern handed to PETSc: this process's owned rows (and L's on the last)."""
 
     def __init__(self, indptr, cols, diag_slot, extra_slot, ndof):
-        self.indptr, self.cols, self.diag_slot, self.extra_slot = indptr, cols, diag_slot, extra_slot
-        self.ndof = ndof
-        self.nnz = int(indptr[-1])
+        super().__init__(indptr, cols, ndof)
+        self.diag_slot, self.extra_slot = diag_slot, extra_slot
 
 
 class _StripSums:

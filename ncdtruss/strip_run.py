@@ -24,7 +24,7 @@ from .bonds import Bonds, VerletList, initial_bonds_and_near, pairs_within
 from .control import StrainControl, StressControl
 from .driver import Run, specimen_seed
 from .element import energy
-from .records import build_result
+from .records import build_result, horizontal, initial_bond_stats
 from .outcomes import SOLVER_FAILURE
 from .state import RunEnded, RunState
 from .strip_dofs import build_local_dofmap
@@ -279,7 +279,7 @@ class StripRun(Run):
         self.topology = StripTopology(sp, cfg.load.control, self.c0, cfg.solver, comm, self.radius)
         self.topology.first_pattern = (self.initial_bonds, near)
         b = self.initial_bonds
-        self.initial_stats = strip_initial_stats(sp, b)
+        self.initial_stats = initial_bond_stats(sp, b, owned=sp.owned_bonds(b))
         self.max_move = 0.05 * sp.allmin(float(b.d0.min()) if len(b) else math.inf)
         if not math.isfinite(self.max_move):
             self.max_move = 0.05 * min(sp.ax, sp.ay)
@@ -493,7 +493,6 @@ class StripRun(Run):
             return {"horizontal_bond_fraction": None, **{f"{k}ed_horizontal_fraction": None for k in EVENT_KINDS},
                     "first_detachment_sigma22": None}
         v, ib = self.view, self.initial_stats
-        x0 = v.positions
         nb, nh = v.allsum(ib["owned"]), v.allsum(ib["owned_horizontal"])
         out = {"horizontal_bond_fraction": nh / nb if nb else None}
         # the events' fractions from the initial geometry: each process its own events
@@ -502,11 +501,9 @@ class StripRun(Run):
             for e in self._own_events:
                 if not len(e[2]) or e[2][0] != kind:
                     continue
-                i, j, s = v.layout.local_of(e[3]), v.layout.local_of(e[4]), e[5]
-                rr = x0[j] - x0[i]
-                rr[:, 0] += s * v.period0
+                i, j = v.layout.local_of(e[3]), v.layout.local_of(e[4])
                 m += len(i)
-                h += int((np.abs(rr[:, 0]) > np.abs(rr[:, 1])).sum())
+                h += int(horizontal(v, i, j, e[5]).sum())
             m, h = v.allsum(m), v.allsum(h)
             out[f"{log}_horizontal_fraction"] = h / m if m else None
         det = records["detachments"] if len(records["state"]) else np.zeros(0)
@@ -545,19 +542,6 @@ class StripRun(Run):
             s["stiffness_contrast"] = hi / lo if math.isfinite(lo) else None
             s["final_bonds"] = self.count_bonds(st.bonds)
         return res
-
-
-def strip_initial_stats(v, b) -> dict:
-    """:func:`~ncdtruss.records.initial_bond_stats` of a process's initial bonds ``b`` on
-    its strip ``v``, and its counts of the owned ones and of the horizontal among them
-    (the specimen's sums are made at the end of the run, :meth:`StripRun.direction_stats`)."""
-    r = v.positions[b.j] - v.positions[b.i]
-    r[:, 0] += b.shift * v.period0
-    own = v.owned_bonds(b)
-    hor = np.abs(r[:, 0]) > np.abs(r[:, 1])
-    return {"count": len(b), "d0_min": float(b.d0.min()) if len(b) else None,
-            "d0_max": float(b.d0.max()) if len(b) else None,
-            "owned": int(own.sum()), "owned_horizontal": int((hor & own).sum())}
 
 
 def serial_places(mpi, updates, keys, mask, count):
