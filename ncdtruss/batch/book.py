@@ -23,7 +23,7 @@ class LaneBook:
             sigma = force / st.period
         u = lane_energy(self.d, self.pairs.d0, self.solve_idx, self.c0)
         row = make_row(self.run, st, branch, increment, rnd, elastic, force, sigma, u,
-                       self.solver.dm.n_rattlers, self.nbonds)
+                       self.solver.n_rattlers, self.nbonds)
         if self.run.observers:  # observers read the state's bonds
             st.bonds = self.pairs.bonds()
         append_row(self.run, st, row)

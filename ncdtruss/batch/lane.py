@@ -122,6 +122,7 @@ class LaneSolver:
         self.pp = pp = np.flatnonzero(self.in_pattern)
         self.pattern = Pattern.from_bonds(pairs.i[pp], pairs.j[pp], self.edof[pp], g, dm.ldof, dm.ndof, extra)
         self.ndof = dm.ndof
+        self.n_rattlers = dm.n_rattlers        # (the map is this solver's for its life)
         self.ntop = len(top)
         # each matrix entry from its pair's (kxx, kxy, kyy, -kxx, -kxy, -kyy, 0): the numbers of
         # Pattern.assemble_components (component * sign * shift^power) without the product

@@ -39,8 +39,15 @@ def lane_update(pairs, solve, d, radius, detach_strain, c0, state_index, blocked
 
 
 def lane_energy(d, d0, solve_idx, c0) -> float:
-    """U (c0 ax) of the bonds in the solve (``solve_idx``: their pair indices)."""
-    return float(energy(d.take(solve_idx), d0.take(solve_idx), c0).sum())
+    """U (c0 ax) of the bonds in the solve (``solve_idx``: their pair indices): the sum of
+    :func:`~ncdtruss.element.energy`, the same operations in place (bit for bit)."""
+    dd0 = d0.take(solve_idx)
+    e = d.take(solve_idx)
+    e -= dd0
+    np.square(e, out=e)
+    e *= 0.5 * c0
+    e /= dd0
+    return float(e.sum())
 
 
 def top_reaction(pairs, solve, d, nx, ny, c0, top) -> float:
