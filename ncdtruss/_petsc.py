@@ -245,10 +245,14 @@ def unused_options():
     return out
 
 
+# options ncdtruss itself put in the database (not the user's: never warned about)
+OWN_OPTIONS = set()
+
+
 def warn_unused_options(stream=None) -> list:
     """Print one warning naming the options no solver read (misspelled, or without the
-    ``ncd_`` prefix); returns them."""
-    left = unused_options() or []
+    ``ncd_`` prefix), but those ncdtruss set itself (:data:`OWN_OPTIONS`); returns them."""
+    left = [o for o in unused_options() or [] if o.lstrip("-") not in OWN_OPTIONS]
     if left:
         stream = stream or sys.stderr
         hints = [f"{o} (ncdtruss's solvers read -ncd_{o.lstrip('-')})" if not o.startswith("-ncd_") else o

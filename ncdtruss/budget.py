@@ -66,14 +66,30 @@ class Budget:
 # taken at the two-process sum; MUMPS under MPI at one process's times the same 1.45.
 PEAK_BYTES_PER_PARTICLE = {("gamg", 1): 3.4e3, ("gamg", 2): 4.9e3, ("mumps", 1): 6.8e3, ("mumps", 2): 9.9e3,
                            ("lu", 1): 6.8e3}
+# GAMG under MPI with PETSc's memory-lean Galerkin products (LEAN_PTAP): the same run's
+# peak, summed over two processes (3987 against 4942 MB at 10^6)
+LEAN_PEAK_BYTES_PER_PARTICLE = {("gamg", 2): 3.9e3}
+# the PETSc option and value of those products: MatPtAP "allatonce" keeps no intermediate
+# products for the numeric phase (the default MPI algorithm keeps P^T A P's pieces), and
+# recomputes more per GAMG set-up (docs/scaling.md, memory: its cost in time)
+LEAN_PTAP = ("matptap_via", "allatonce")
 
 
-def estimate_peak_memory(kind: str, particles: int, processes: int = 1) -> float:
+def estimate_peak_memory(kind: str, particles: int, processes: int = 1, lean: bool = False) -> float:
     """About how many bytes a run of ``particles`` with linear solver ``kind`` (lu, mumps,
     gamg) peaks at, summed over its ``processes`` (within ~20 %: the measured constants
-    of :data:`PEAK_BYTES_PER_PARTICLE`, which grow a little with the bonds per particle)."""
-    per = PEAK_BYTES_PER_PARTICLE.get((kind, min(int(processes), 2)), PEAK_BYTES_PER_PARTICLE[("gamg", 2)])
+    of :data:`PEAK_BYTES_PER_PARTICLE`, which grow a little with the bonds per particle);
+    ``lean``: with the memory-lean Galerkin products (:data:`LEAN_PTAP`, GAMG under MPI)."""
+    key = (kind, min(int(processes), 2))
+    table = LEAN_PEAK_BYTES_PER_PARTICLE if lean and key in LEAN_PEAK_BYTES_PER_PARTICLE else PEAK_BYTES_PER_PARTICLE
+    per = table.get(key, PEAK_BYTES_PER_PARTICLE[("gamg", 2)])
     return per * int(particles)
+
+
+def lean_products_possible(kind: str, processes: int) -> bool:
+    """Whether the memory-lean Galerkin products change this run's peak (GAMG on several
+    processes; on one, PETSc's sequential product keeps nothing to spare)."""
+    return kind == "gamg" and int(processes) > 1
 
 
 def available_memory():
@@ -89,12 +105,13 @@ def available_memory():
     return None
 
 
-def memory_check(kind: str, particles: int, mpi=None, available=None) -> str:
+def memory_check(kind: str, particles: int, mpi=None, available=None, lean: bool = False) -> str:
     """'' if a run of ``particles`` with linear solver ``kind`` fits in the memory
     available (:func:`estimate_peak_memory` against :func:`available_memory` plus what
     the processes hold already, on each node: the processes of ``mpi`` that share one),
     else what it needs against what there is (worst node). Collective over ``mpi``.
-    ``available``: the bytes free on this node (tests)."""
+    ``available``: the bytes free on this node (tests); ``lean``: with the memory-lean
+    Galerkin products (:data:`LEAN_PTAP`)."""
     import resource
 
     size = 1 if mpi is None else mpi.Get_size()
@@ -104,7 +121,7 @@ def memory_check(kind: str, particles: int, mpi=None, available=None) -> str:
 
         node = mpi.Split_type(MPI.COMM_TYPE_SHARED)     # the processes on this one's node
     on_node = 1 if node is None else node.Get_size()
-    need = estimate_peak_memory(kind, particles, size)
+    need = estimate_peak_memory(kind, particles, size, lean)
     free = available_memory() if available is None else float(available)
     held = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024.0 * on_node
     ratio = need / size * on_node / (free + held) if free is not None else 0.0
@@ -113,7 +130,7 @@ def memory_check(kind: str, particles: int, mpi=None, available=None) -> str:
         ratio = mpi.allreduce(ratio, op=MPI.MAX)
     if ratio < 0.9:
         return ""
-    per = estimate_peak_memory(kind, 1, size)
+    per = estimate_peak_memory(kind, 1, size, lean)
     where = "" if size == 1 else f" on {size} processes"
     return (f"this run needs about {need / 1e9:.1f} GB ({per / 1e3:.1f} kB per particle for {int(particles):,} "
             f"particles with {kind}{where}, measured at 10^6 here), {ratio:.1f} x the memory available"

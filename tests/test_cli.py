@@ -215,6 +215,9 @@ def test_a_run_too_large_for_the_memory_is_announced_before_it_starts(tmp_path, 
     assert main(["run", "--set", "load.increments=2", "-o", str(tmp_path / "m")]) == 0
     err = capsys.readouterr().err
     assert "needs about" in err and "expect it to be killed for memory" in err
+    assert "memory-lean" not in err          # (one process: PETSc's sequential products keep nothing to spare)
+    assert budget.estimate_peak_memory("gamg", 10 ** 6, 2, lean=True) < budget.estimate_peak_memory("gamg", 10 ** 6, 2)
+    assert budget.estimate_peak_memory("gamg", 10 ** 6, 1, lean=True) == budget.estimate_peak_memory("gamg", 10 ** 6, 1)
     monkeypatch.setattr(budget, "available_memory", lambda: None)    # cannot be told: nothing said
     assert main(["run", "--set", "load.increments=2", "-o", str(tmp_path / "n")]) == 0
     assert "needs about" not in capsys.readouterr().err

@@ -203,12 +203,29 @@ def _events(cfg, run) -> int:
 
 def _say_memory(cfg, particles, world, root):
     """Before a run that would not fit: what it needs (:func:`~ncdtruss.budget.memory_check`)
-    against what each node has available, as a warning (collective: every process calls it)."""
-    from ..budget import memory_check
+    against what each node has available, as a warning (collective: every process calls it).
+    A GAMG run under MPI that would not fit takes PETSc's memory-lean Galerkin products
+    (:data:`~ncdtruss.budget.LEAN_PTAP`; slower GAMG set-ups) unless the command line chose
+    the products' algorithm, and says so."""
+    from .. import budget
+    from .._petsc import OWN_OPTIONS, get_petsc
     from ..newton import linear_kind
 
-    kind = linear_kind(cfg.solver.linear, 2 * int(particles), int(cfg.solver.direct_max_dofs), world.getSize())
-    said = memory_check(kind, particles, world.tompi4py())
+    size = world.getSize()
+    kind = linear_kind(cfg.solver.linear, 2 * int(particles), int(cfg.solver.direct_max_dofs), size)
+    said = budget.memory_check(kind, particles, world.tompi4py())
+    opts = get_petsc().Options()
+    name, value = budget.LEAN_PTAP
+    if said and budget.lean_products_possible(kind, size) and not opts.hasName(name):
+        opts[name] = value                          # (every process: memory_check's answer is collective)
+        OWN_OPTIONS.add(name)
+        lean = budget.memory_check(kind, particles, world.tompi4py(), lean=True)
+        if root:
+            need = budget.estimate_peak_memory(kind, particles, size, lean=True)
+            print(f"ncdtruss: {said} with PETSc's default Galerkin products in GAMG; taking the memory-lean ones "
+                  f"(-{name} {value}: about {need / 1e9:.1f} GB, each GAMG set-up slower; -{name} nonscalable "
+                  "keeps the default)", file=sys.stderr)
+        said = lean
     if root and said:
         other = "" if kind == "gamg" else ", or --set solver.linear=gamg (less memory than a direct solver)"
         print(f"ncdtruss: {said}; expect it to be killed for memory (the records are written as it goes, "
