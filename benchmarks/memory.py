@@ -21,6 +21,12 @@ largest transient, and a later phase grows the peak only past it.
     python benchmarks/memory.py                          # 10^4 and 10^5 particles, 1 rank
     python benchmarks/memory.py --sizes 1000 --ranks 1,2 --csv output/bench/memory.csv
     python benchmarks/memory.py --quick                  # 10^4 only
+    python benchmarks/memory.py --sizes 300 --ranks 2 --network   # the same specimen read as a network
+
+With ``--network`` the specimen is written first as a network file (its bonds: the pairs
+within R, ncdtruss.io.mesh.write_network) and each run reads it (specimen.network): the
+"specimen" phase is the reading (on strips rank 0 reads, sends, drops), and "bonds"
+comes with it.
 """
 import json
 import os
@@ -33,7 +39,7 @@ BASE = ["specimen.disorder=0.5", "specimen.connectivity=1.1", "load.targets=[0,-
         "scheme.name=relaxed", "solver.linear=gamg"]
 
 
-def child(n, out, replicated=False):
+def child(n, out, replicated=False, network=None):
     """One run, the high-water mark after each phase written to ``out`` (one file per rank)."""
     import resource
 
@@ -70,9 +76,14 @@ def child(n, out, replicated=False):
     after(strip_run, "local_pairs", "bonds")
     after(strip_run.StripTopology, "_build", "topology")
     after(strip_run, "strip_moduli", "moduli")
+    if network:                  # (the bonds are read with the specimen)
+        after(driver, "make_specimen", "specimen")
+        after(strip_run, "read_network_strip", "specimen")
+        after(topology.LiveTopology, "_pattern_pairs", "bonds")
     mark("interpreter")
     world = PETSc.COMM_WORLD
-    cfg = load(None, [f"specimen.nx={n}", f"specimen.ny={n}", *BASE]).validate()
+    cfg = load(None, [f"specimen.nx={n}", f"specimen.ny={n}", *BASE]
+               + ([f"specimen.network={network}"] if network else [])).validate()
     comm = world if world.getSize() > 1 else None
     run = driver.Run(cfg, comm=comm) if replicated else make_run(cfg, comm=comm)
     summary = run.run().summary
@@ -81,13 +92,29 @@ def child(n, out, replicated=False):
         json.dump({"peaks": peaks, "outcome": summary["outcome"]}, fh)
 
 
-def measure(n, ranks, timeout, replicated=False):
+def write_network_of(n, path):
+    """The n x n specimen of BASE as a network file (its bonds: the pairs within R)."""
+    from ncdtruss.bonds import initial_bonds, interaction_radius
+    from ncdtruss.config import load
+    from ncdtruss.driver import make_specimen
+    from ncdtruss.io.mesh import write_network
+
+    cfg = load(None, [f"specimen.nx={n}", f"specimen.ny={n}", *BASE]).validate()
+    sp = make_specimen(cfg)
+    b = initial_bonds(sp.positions, sp.period0, interaction_radius(cfg.specimen.connectivity, 1.0, 1.0))
+    write_network(path, sp.positions, sp.period0, b.i, b.j, b.shift, b.d0, bottom=sp.bottom, top=sp.top)
+
+
+def measure(n, ranks, timeout, replicated=False, network=False):
     import tempfile
 
     with tempfile.TemporaryDirectory(prefix="ncd_mem_") as tmp:
         cmd = [sys.executable, os.path.abspath(__file__), "--child", str(n), os.path.join(tmp, "r")]
         if replicated:
             cmd.append("--replicated")
+        if network:
+            write_network_of(n, os.path.join(tmp, "net.vtu"))
+            cmd += ["--network-file", os.path.join(tmp, "net.vtu")]
         if ranks > 1:
             cmd = ["mpiexec", "-n", str(ranks)] + cmd
         res = run_cmd(cmd, timeout)
@@ -105,10 +132,13 @@ def main(argv=None):
     ap.add_argument("--timeout", type=float, default=1800.0)
     ap.add_argument("--replicated", action="store_true",
                     help="under MPI, the replicated run (every rank holds the specimen) instead of strips")
+    ap.add_argument("--network", action="store_true",
+                    help="the specimen written as a network file and read from it (specimen.network)")
     ap.add_argument("--child", nargs=2, help=argparse_suppress())
+    ap.add_argument("--network-file", help=argparse_suppress())
     a = ap.parse_args(argv)
     if a.child:
-        return child(int(a.child[0]), a.child[1], a.replicated)
+        return child(int(a.child[0]), a.child[1], a.replicated, a.network_file)
     sizes = [100] if a.quick else [int(s) for s in a.sizes.split(",")]
     head = ["n x n", "N", "ranks"] + [f"{p} MB" for p in PHASES] + ["largest rank MB", "B/particle", "status"]
     table = Table("memory", "peak RSS after each phase, summed over ranks (MB); B/particle = (peak - interpreter) / N",
@@ -116,7 +146,7 @@ def main(argv=None):
     for n in sizes:
         for ranks in [int(r) for r in a.ranks.split(",")]:
             progress("memory", f"{n} x {n} on {ranks} rank(s)")
-            got, err = measure(n, ranks, a.timeout, a.replicated)
+            got, err = measure(n, ranks, a.timeout, a.replicated, a.network)
             N = n * n
             if got is None:
                 table.add(f"{n} x {n}", [fmt_n(N), ranks] + [None] * (len(PHASES) + 2) + [err])

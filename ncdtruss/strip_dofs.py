@@ -91,7 +91,8 @@ class _Collectives:
         return a if self.comm is None else np.concatenate(self.comm.allgather(a))
 
 
-def build_local_dofmap(layout, halo, mpi_comm, x, period, bonds, is_bottom, is_top, c0=1.0, control="stress"):
+def build_local_dofmap(layout, halo, mpi_comm, x, period, bonds, is_bottom, is_top, c0=1.0, control="stress",
+                       bottom_order=None):
     """The DOF map of this process's strip (module docstring).
 
     layout : :class:`ncdtruss.strips.Layout` of this process; halo : its
@@ -99,14 +100,16 @@ def build_local_dofmap(layout, halo, mpi_comm, x, period, bonds, is_bottom, is_t
     x : (layout.n, 2) local positions, ghosts current; bonds : the local
     :class:`ncdtruss.bonds.Bonds` (local indices, every bond with an owned end, in the
     global order); is_bottom, is_top : (layout.n,) masks of the grid's bottom and top
-    rows among the local particles.
+    rows among the local particles; bottom_order : the local particles' places in the
+    serial bottom row (the particle fixed in x is the first of its component's there; None:
+    the global id order, a grid's x-cell order).
     """
     x, is_bottom, is_top = _check_inputs(layout, halo, mpi_comm, x, bonds, is_bottom, is_top, control)
     coll = _Collectives(mpi_comm)
     fix_y = is_bottom | is_top if control == "strain" else is_bottom.copy()
     k = _bond_stiffness(x, period, bonds, c0)
     active, ab, label = _remove_rattlers(layout, halo, coll, bonds, k, fix_y, is_bottom, is_top, control)
-    fix_x = _fix_x(layout, coll, label, active, is_bottom)
+    fix_x = _fix_x(layout, coll, label, active, is_bottom, bottom_order)
     return _number(layout, halo, coll, bonds, active, ab, fix_x, fix_y)
 
 
@@ -194,20 +197,27 @@ def grounded(comm, label, seeds) -> np.ndarray:
     return np.isin(label, roots)
 
 
-def _fix_x(layout, coll, label, active, is_bottom):
+def _fix_x(layout, coll, label, active, is_bottom, bottom_order=None):
     """The owned particles fixed in x: per component, its active bottom particle of
-    smallest global id (serially: the first in the bottom row's x-cell order)."""
+    smallest global id (serially: the first in the bottom row's x-cell order), or of
+    smallest ``bottom_order`` (local particles' places in the serial bottom row, e.g. a
+    network's: its bottom row sorted by x)."""
     fix_x = np.zeros(layout.n, bool)
     if label is None:
         return fix_x
     cand = np.flatnonzero(layout.owned_mask() & is_bottom & active)
-    lab, first = np.unique(label[cand], return_index=True)
-    pairs = coll.gather_all(np.column_stack([lab, cand[first] + layout.g0]).astype(np.int64))
+    place = cand + layout.g0 if bottom_order is None else np.asarray(bottom_order, np.int64)[cand]
+    if len(cand):
+        by = np.lexsort((place, label[cand]))
+        first = by[np.r_[True, label[cand][by][1:] != label[cand][by][:-1]]]
+    else:
+        first = np.zeros(0, np.int64)
+    pairs = coll.gather_all(np.column_stack([label[cand][first], place[first]]).astype(np.int64))
     if not len(pairs):
         return fix_x
     pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
-    keep = pairs[np.r_[True, pairs[1:, 0] != pairs[:-1, 0]], 1]  # the smallest id of each label
-    fix_x[cand[np.isin(cand + layout.g0, keep)]] = True
+    keep = pairs[np.r_[True, pairs[1:, 0] != pairs[:-1, 0]], 1]  # the smallest place of each label
+    fix_x[cand[np.isin(place, keep)]] = True
     return fix_x
 
 

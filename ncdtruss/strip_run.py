@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from .bonds import Bonds, VerletList, initial_bonds_and_near, pairs_within
+from .bonds import Bonds, VerletList, check_radius, initial_bonds_and_near, pairs_within
 from .control import StrainControl, StressControl
 from .driver import Run, specimen_seed
 from .element import energy
@@ -28,6 +28,8 @@ from .records import build_result, horizontal, initial_bond_stats
 from .outcomes import SOLVER_FAILURE
 from .state import RunEnded, RunState
 from .strip_dofs import build_local_dofmap
+from .strip_network import (FileIds, check_network_reach, read_network_strip, serial_places_any,
+                            write_positions_by_file_id)
 from .strip_problem import StripProblem
 from .strip_specimen import generate_local
 from .strips import Halo, Layout, halo_rows
@@ -45,9 +47,13 @@ class StripView:
 
     Plays the specimen for the serial code: ``n`` (local), ``positions``, ``top`` and
     ``bottom`` (the owned particles of the top and bottom rows, in x order), ``period0``.
+
+    A grid's strip (``cell`` given) or a network's (``network``: its
+    :class:`~ncdtruss.strip_network.NetworkStrip`; ``cell`` None, the rows from the file,
+    ``ids`` its file ids and ``network`` kept for the run's set-up, which takes its bonds).
     """
 
-    def __init__(self, layout: Layout, mpi, positions, cell, ax, ay, period0):
+    def __init__(self, layout: Layout, mpi, positions, cell, ax, ay, period0, network=None):
         self.layout, self.mpi = layout, mpi
         self.halo = Halo(layout, mpi)
         self.n = layout.n
@@ -58,12 +64,20 @@ class StripView:
         self.period0 = float(period0)
         self.bonds = None
         self.owned_mask = layout.owned_mask()
-        self.is_bottom = cell[:, 1] == 0
-        self.is_top = cell[:, 1] == layout.ny - 1
+        self.network = network
+        if network is None:
+            self.is_bottom = cell[:, 1] == 0
+            self.is_top = cell[:, 1] == layout.ny - 1
+            self.ntop = self.nbottom = layout.nx
+            self.bottom_order = self.top_order = None
+        else:
+            self.is_bottom, self.is_top = network.is_bottom, network.is_top
+            self.ntop, self.nbottom = network.ntop, network.nbottom
+            self.bottom_order, self.top_order = network.bottom_order, network.top_order
+        self.ids = FileIds(layout, None if network is None else network.file_ids)
         self.top_all = np.flatnonzero(self.is_top)               # (prescribed under strain control)
         self.top = np.flatnonzero(self.is_top & self.owned_mask)
         self.bottom = np.flatnonzero(self.is_bottom & self.owned_mask)
-        self.ntop = self.nbottom = layout.nx
         self.rank, self.size = mpi.Get_rank(), mpi.Get_size()
         self.last = self.rank == self.size - 1
 
@@ -155,7 +169,7 @@ class StripTopology(LiveTopology):
     def _dofmap(self, st):
         v = self.view
         return build_local_dofmap(v.layout, v.halo, v.mpi, st.x, st.period, st.bonds, v.is_bottom, v.is_top,
-                                  c0=self.c0, control=self.control)
+                                  c0=self.c0, control=self.control, bottom_order=v.bottom_order)
 
     def _pairs_within(self, x, period, radius):
         return local_pairs(self.view, x, period, radius)
@@ -205,9 +219,13 @@ class StripStrainControl(StrainControl):
 
 
 def strip_specimen(cfg, mpi, radius) -> StripView:
-    """This process's strip of the specimen of ``cfg``: generated, or read from
-    ``specimen.positions`` (:func:`read_strip`)."""
+    """This process's strip of the specimen of ``cfg``: generated, read from
+    ``specimen.positions`` (:func:`read_strip`), or the network of ``specimen.network``
+    (:func:`~ncdtruss.strip_network.read_network_strip`)."""
     s = cfg.specimen
+    if s.network:
+        net = read_network_strip(cfg, mpi, radius * REACH)
+        return StripView(net.layout, mpi, net.positions, None, s.ax, s.ay, net.period, network=net)
     if s.positions:
         return read_strip(cfg, mpi, radius)
     halo = halo_rows(radius * REACH, s.ay, s.disorder)
@@ -270,14 +288,21 @@ class StripRun(Run):
         s = cfg.specimen
         scale = self._model(cfg, s.ax, s.ay)
         self.specimen = sp = self.view = strip_specimen(cfg, comm.tompi4py(), self.radius)
-        self.initial_bonds, near = initial_bonds_and_near(sp.positions, sp.period0, self.radius,
-                                                          1.0 + PATTERN_MARGIN, search=self.search)
+        self._skey = None           # (a network's: each local bond's place among its update's, serially)
+        if sp.network is not None:  # its own bonds; the first pattern from the topology's search
+            check_radius(self.radius, sp.period0)
+            self.initial_bonds, self._skey, near = sp.network.bonds, sp.network.bond_index, None
+            sp.network = None
+        else:
+            self.initial_bonds, near = initial_bonds_and_near(sp.positions, sp.period0, self.radius,
+                                                              1.0 + PATTERN_MARGIN, search=self.search)
         self.verlet = StripVerlet(sp, self.radius)
         self.h0 = self.height(sp.positions)
         ctl = StripStrainControl if cfg.load.control == "strain" else StressControl
         self.control = ctl(sp, scale, cfg.solver.runaway_strain)
         self.topology = StripTopology(sp, cfg.load.control, self.c0, cfg.solver, comm, self.radius)
-        self.topology.first_pattern = (self.initial_bonds, near)
+        if near is not None:
+            self.topology.first_pattern = (self.initial_bonds, near)
         b = self.initial_bonds
         self.initial_stats = initial_bond_stats(sp, b, owned=sp.owned_bonds(b))
         self.max_move = 0.05 * sp.allmin(float(b.d0.min()) if len(b) else math.inf)
@@ -296,8 +321,11 @@ class StripRun(Run):
         update that attached each local bond, the number of updates, the specimen's bond
         count, and where the strip lies (checked at the restart)."""
         lay = self.view.layout
-        return {"order": self._order, "updates": self._updates, "bond_count": self._bond_count,
-                "local": np.array([lay.g0, lay.g1, lay.size])}
+        out = {"order": self._order, "updates": self._updates, "bond_count": self._bond_count,
+               "local": np.array([lay.g0, lay.g1, lay.size])}
+        if self._skey is not None:
+            out["skey"] = self._skey
+        return out
 
     def _continue(self, state, strip):
         lay = self.view.layout
@@ -308,6 +336,8 @@ class StripRun(Run):
                              "not a checkpoint of this configuration")
         self.state = state
         self._order = np.asarray(strip["order"], np.int64).copy()
+        if self._skey is not None:
+            self._skey = np.asarray(strip["skey"], np.int64).copy()
         self._updates, self._bond_count = int(strip["updates"]), int(strip["bond_count"])
         self.topology.restore(state, self.control)
 
@@ -335,13 +365,16 @@ class StripRun(Run):
         y = np.asarray(x)[:, 1]
         own = y[v.owned_mask]
         reach, ok = REACH * self.radius, True
-        if len(own) and lay.local_rows[1] < lay.ny:     # rows beyond the ghosts above
+        if lay.nx is None:                              # a network's ghost band
+            ok = check_network_reach(v, x, reach, v.ay)
+        elif len(own) and lay.local_rows[1] < lay.ny:   # rows beyond the ghosts above
             ok &= float(y[lay.n - lay.nx:].min()) - float(own.max()) > reach
-        if len(own) and lay.local_rows[0] > 0:         # and below
+        if lay.nx is not None and len(own) and lay.local_rows[0] > 0:         # and below
             ok &= float(own.min()) - float(y[:lay.nx].max()) > reach
         if not v.allall(ok):
+            ghosts = f"{lay.halo} ghost rows" if lay.nx is not None else f"ghost band ({lay.halo:.4g} high)"
             raise RunEnded(SOLVER_FAILURE, f"at load {self.state.load:.6g} particles came within {REACH} R of "
-                                           f"the last of the {lay.halo} ghost rows a process holds (the "
+                                           f"the last of the {ghosts} a process holds (the "
                                            "specimen is compacted far beyond the strips' reach); run it "
                                            "on fewer processes, or serially")
 
@@ -354,10 +387,14 @@ class StripRun(Run):
         return self.view.n_global
 
     def first_particle(self, particles) -> int:
-        v = self.view
-        mine = int(v.global_ids(particles).min()) if len(particles) else v.n_global
-        first = v.allmin(mine)
-        return int(first) if first < v.n_global else -1
+        """The first of ``particles`` (top-row particles, local) over the processes, as the
+        serial run names it: by global id on a grid; on a network by the place in the top
+        row (the serial row is sorted by x), as its file id."""
+        v, n = self.view, self.view.n_global
+        p = np.asarray(particles, np.int64)
+        key = v.ids.of(p) if v.top_order is None else v.top_order[p] * n + v.ids.of(p)
+        first = v.allmin(int(key.min()) if len(p) else n * (n + 1))
+        return int(first % n) if first < n * (n + 1) else -1
 
     def first_nonfinite(self, st):
         """:func:`~ncdtruss.stages.nonfinite_where`'s answer over every process
@@ -367,12 +404,12 @@ class StripRun(Run):
 
         v = self.view
         bad, bond = first_nonfinite_of(st, v.owned_mask, v.owned_bonds(st.bonds))
-        g = v.allmin(int(v.global_ids([bad])[0]) if bad is not None else v.n_global)
+        g = v.allmin(int(v.ids.of([bad])[0]) if bad is not None else v.n_global)
         if g < v.n_global:
             return g, None
-        if bond is not None:
-            i, j = v.global_ids([bond[0], bond[1]])
-            bond = (int(i), int(j)) + bond[2:]
+        if bond is not None:        # (in the user's ids: a network's bond as the file's)
+            i, j, s = v.ids.oriented(*(np.array([k], np.int64) for k in bond[:3]))
+            bond = (int(v.ids.of(i)[0]), int(v.ids.of(j)[0]), int(s[0])) + bond[3:]
         key = (bond[0], bond[1], bond[2]) if bond is not None else (v.n_global, v.n_global, 2)
         first = v.allmin(key)
         if first[0] >= v.n_global:
@@ -397,18 +434,26 @@ class StripRun(Run):
         every process at once, that the strips still hold every pair within reach."""
         self.check_reach(self.state.x)
         self._det_order = self._order[~up.kept]
+        if self._skey is not None:
+            att = up.attached
+            self._det_skey = self._skey[~up.kept]
+            self._skey = np.concatenate([self._skey[up.kept], self.view.ids.keys(att.i, att.j, att.shift)])
         self._order = np.concatenate([self._order[up.kept], np.full(len(up.attached), self._updates, np.int64)])
         self._updates += 1
 
     def loggable(self, kind, bonds, values):
-        """The bonds of an update this process logs (its own, in global ids), their
-        ``values`` and the columns that order the merged log: the update, and each bond's
-        place in the serial bond order (the update that attached it)."""
-        own = self.view.owned_bonds(bonds)
+        """The bonds of an update this process logs (its own, in the user's ids: global on a
+        grid, the file's on a network), their ``values`` and the columns that order the
+        merged log: the update, each bond's place in the serial bond order (the update that
+        attached it, then its key there: the pair key in the user's ids, or a network's
+        initial bond's index in the file), and whether it is horizontal (the summary's)."""
+        v = self.view
+        own = v.owned_bonds(bonds)
         b = bonds.take(own)
         order = self._det_order[own] if kind == 0 else np.full(len(b), self._updates - 1, np.int64)
-        gb = Bonds(self.view.global_ids(b.i), self.view.global_ids(b.j), b.shift, b.d0, b.born)
-        return gb, values[own], (np.full(len(b), self._updates - 1, np.int64), order)
+        skey = self._det_skey[own] if kind == 0 and self._skey is not None else v.ids.keys(b.i, b.j, b.shift)
+        hz = horizontal(v, b.i, b.j, b.shift).astype(np.int64)
+        return v.ids.bonds(b), values[own], (np.full(len(b), self._updates - 1, np.int64), order, skey, hz)
 
     def bond_updates(self) -> np.ndarray:
         """The update that attached each local bond (0: an initial bond), a copy: with the
@@ -416,35 +461,8 @@ class StripRun(Run):
         return self._order.copy()
 
     def piece_frame(self, x, period, bonds, updates, fields, attached_keys, row):
-        """This process's piece of a written state (collective): the drawing of
-        :func:`~ncdtruss.io.series.network_frame` of its owned particles and the bonds
-        whose first particle it owns, with the ids of the serial run's drawing (its points
-        and cells put back together by those ids are the serial run's state)."""
-        from .io.series import network_frame
-
-        v, lay = self.view, self.view.layout
-        assert len(updates) == len(bonds), (len(updates), len(bonds))
-        f = network_frame(x, period, bonds, v.positions, np.flatnonzero(v.is_bottom), np.flatnonzero(v.is_top),
-                          self.c0, fields, attached_keys, row, part=(lay.owned.start, lay.owned.stop), halo=v.halo)
-        own, seam = v.owned_bonds(bonds), bonds.shift != 0
-        keys = bonds.keys(lay.n)
-        gb, _ = serial_places(v.mpi, updates, keys, own, self._updates)
-        gs, ms = serial_places(v.mpi, updates[seam], keys[seam], own[seam], self._updates)
-        nb, n_loc, m = self.count_bonds(bonds), lay.n, int(seam.sum())
-        pid = f.point_ids + lay.g0
-        img = np.flatnonzero(f.point_ids >= n_loc)
-        t = f.point_ids[img] - n_loc                                 # images: of J (t < m), of I
-        pid[img[t < m]] = lay.n_global + gs[t[t < m]]
-        pid[img[t >= m]] = lay.n_global + ms + gs[t[t >= m] - m]
-        b, cid = len(bonds), f.cell_ids
-        f.cell_ids = np.empty_like(cid)
-        f.cell_ids[cid < b] = gb[cid[cid < b]]                       # a bond's cell, then a seam bond's second
-        f.cell_ids[cid >= b] = nb + gs[cid[cid >= b] - b]
-        f.point_ids = pid
-        for name, data in (("particle_id", f.point_data), ("bond_i", f.cell_data), ("bond_j", f.cell_data)):
-            if name in data:
-                data[name] = data[name] + np.int32(lay.g0)
-        return f
+        """This process's piece of a written state (collective): :func:`piece_frame`."""
+        return piece_frame(self, x, period, bonds, updates, fields, attached_keys, row)
 
     def _moduli(self, st):
         st.moduli = strip_moduli(self, self.topology.get(st) if self.control.name == "stress" else None)
@@ -470,6 +488,10 @@ class StripRun(Run):
             return
         v = self.view
         path = os.path.join(outdir, "positions.csv")
+        if v.ids.fid is not None:          # a network's, in the file's order
+            if v.rank == 0:
+                os.makedirs(outdir, exist_ok=True)
+            return write_positions_by_file_id(v.mpi, v.ids, v.positions, v.owned_mask, path)
         tmp = path + ".strips.tmp"
         if v.rank > 0:
             v.mpi.recv(source=v.rank - 1, tag=91)
@@ -501,9 +523,8 @@ class StripRun(Run):
             for e in self._own_events:
                 if not len(e[2]) or e[2][0] != kind:
                     continue
-                i, j = v.layout.local_of(e[3]), v.layout.local_of(e[4])
-                m += len(i)
-                h += int(horizontal(v, i, j, e[5]).sum())
+                m += len(e[2])
+                h += int(e[12].sum())        # (loggable's horizontal flags)
             m, h = v.allsum(m), v.allsum(h)
             out[f"{log}_horizontal_fraction"] = h / m if m else None
         det = records["detachments"] if len(records["state"]) else np.zeros(0)
@@ -574,14 +595,13 @@ def serial_places(mpi, updates, keys, mask, count):
 def _merge_events(parts):
     """Every process's event log as one, in the serial order: by update, then detachments
     before attachments, each in the serial bond order (the update that attached the bond,
-    then the pair)."""
+    then its key there: :meth:`StripRun.loggable`)."""
     rows = [e for p in parts for e in p if len(e[0])]
     if not rows:
         return []
-    cols = [np.concatenate([e[k] for e in rows]) for k in range(11)]
-    _, _, kind, i, j, s = cols[:6]
-    update, order = cols[9], cols[10]
-    key = np.lexsort((s, j, i, order, kind, update))
+    cols = [np.concatenate([e[k] for e in rows]) for k in range(13)]
+    kind, update, order, skey = cols[2], cols[9], cols[10], cols[11]
+    key = np.lexsort((skey, order, kind, update))
     return [tuple(c[key] for c in cols[:9])]
 
 
@@ -617,8 +637,50 @@ def strip_moduli(run, topology=None):
             newton.destroy()
 
 
+def piece_frame(run, x, period, bonds, updates, fields, attached_keys, row):
+    """A process's piece of a written state (collective): the drawing of
+    :func:`~ncdtruss.io.series.network_frame` of its owned particles and the bonds whose
+    first particle it owns, with the ids of the serial run's drawing (its points and cells
+    put back together by those ids are the serial run's state). A network's bonds are drawn
+    as the file's (their first particle the one of the smaller file id), so the bonds a
+    piece draws are those whose first particle in the file's ids it owns."""
+    from .bonds import decode_keys, pair_keys
+    from .io.series import network_frame
+
+    v, lay, ids = run.view, run.view.layout, run.view.ids
+    assert len(updates) == len(bonds), (len(updates), len(bonds))
+    if ids.fid is None:
+        keys, places = bonds.keys(lay.n), serial_places
+    else:
+        bonds = Bonds(*ids.oriented(bonds.i, bonds.j, bonds.shift), bonds.d0, bonds.born)
+        keys, places = run._skey, serial_places_any
+        if attached_keys is not None and len(attached_keys):
+            attached_keys = pair_keys(*ids.oriented(*decode_keys(np.asarray(attached_keys, np.int64), lay.n)), lay.n)
+    f = network_frame(x, period, bonds, v.positions, np.flatnonzero(v.is_bottom), np.flatnonzero(v.is_top),
+                      run.c0, fields, attached_keys, row, part=(lay.owned.start, lay.owned.stop), halo=v.halo)
+    own, seam = v.owned_mask[bonds.i], bonds.shift != 0
+    gb, nb = places(v.mpi, updates, keys, own, run._updates)
+    gs, ms = places(v.mpi, updates[seam], keys[seam], own[seam], run._updates)
+    n_loc, m = lay.n, int(seam.sum())
+    pid = f.point_ids.copy()
+    real = pid < n_loc
+    pid[real] = ids.of(pid[real])
+    img = np.flatnonzero(~real)
+    t = f.point_ids[img] - n_loc                                 # images: of J (t < m), of I
+    pid[img[t < m]] = lay.n_global + gs[t[t < m]]
+    pid[img[t >= m]] = lay.n_global + ms + gs[t[t >= m] - m]
+    b, cid = len(bonds), f.cell_ids
+    f.cell_ids = np.empty_like(cid)
+    f.cell_ids[cid < b] = gb[cid[cid < b]]                       # a bond's cell, then a seam bond's second
+    f.cell_ids[cid >= b] = nb + gs[cid[cid >= b] - b]
+    f.point_ids = pid
+    for name, data in (("particle_id", f.point_data), ("bond_i", f.cell_data), ("bond_j", f.cell_data)):
+        if name in data:
+            data[name] = ids.of(data[name]).astype(np.int32)
+    return f
+
+
 def strip_run_possible(cfg) -> str:
-    """Why a run under MPI cannot go on strips (the replicated path is taken then), or ''."""
-    if cfg.specimen.network:
-        return "the specimen is a network read from a file"
+    """Why a run under MPI cannot go on strips (the replicated path is taken then), or ''
+    (every specimen goes on strips now: generated, a positions file, a network)."""
     return ""
