@@ -219,6 +219,17 @@ assert (v.with_owned_end(b.i, b.j)).all()
 res = run.run()
 if world.getRank() == 0:
     print("OK", res.summary["outcome"], res.summary["distribution"], res.summary["particles"])
+# the final state in the file's ids: the processes' parts together are the serial result's
+from ncdtruss.driver import Run
+ids = np.concatenate(mpi.allgather(res.particle_ids))
+x = np.concatenate(mpi.allgather(res.positions))
+keys = np.concatenate(mpi.allgather(res.bonds.keys(n)))
+if world.getRank() == 0:
+    ref = Run(cfg).run()
+    assert np.array_equal(np.sort(ids), np.arange(n))
+    assert np.allclose(x[np.argsort(ids)], ref.positions, rtol=1e-10, atol=1e-12)
+    assert np.array_equal(np.sort(keys), np.sort(ref.bonds.keys(n))) and ref.summary["detachments"] > 0
+    print("OK final")
 """
 
 
@@ -230,7 +241,7 @@ def test_a_network_strip_holds_only_its_part(tmp_path):
     p = subprocess.run(["mpiexec", "-n", "2", sys.executable, str(script), str(tmp_path / "net.vtu")],
                        capture_output=True, text=True, env=ENV, timeout=600, cwd=str(tmp_path))
     assert p.returncode == 0, p.stderr[-2000:]
-    assert "OK completed strips 384" in p.stdout, p.stdout
+    assert "OK completed strips 384" in p.stdout and "OK final" in p.stdout, p.stdout
 
 
 @mpi_only
