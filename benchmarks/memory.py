@@ -112,9 +112,12 @@ def measure(n, ranks, timeout, replicated=False, network=False):
         cmd = [sys.executable, os.path.abspath(__file__), "--child", str(n), os.path.join(tmp, "r")]
         if replicated:
             cmd.append("--replicated")
-        if network:
-            write_network_of(n, os.path.join(tmp, "net.vtu"))
-            cmd += ["--network-file", os.path.join(tmp, "net.vtu")]
+        if network:          # (in a process of its own: its peak must not be the child's baseline)
+            net = os.path.join(tmp, "net.vtu")
+            wrote = run_cmd([sys.executable, os.path.abspath(__file__), "--write-network", str(n), net], timeout)
+            if wrote["rc"] != 0:
+                return None, (wrote["stderr"].strip().splitlines() or ["writing the network failed"])[-1]
+            cmd += ["--network-file", net]
         if ranks > 1:
             cmd = ["mpiexec", "-n", str(ranks)] + cmd
         res = run_cmd(cmd, timeout)
@@ -136,7 +139,10 @@ def main(argv=None):
                     help="the specimen written as a network file and read from it (specimen.network)")
     ap.add_argument("--child", nargs=2, help=argparse_suppress())
     ap.add_argument("--network-file", help=argparse_suppress())
+    ap.add_argument("--write-network", nargs=2, help=argparse_suppress())
     a = ap.parse_args(argv)
+    if a.write_network:
+        return write_network_of(int(a.write_network[0]), a.write_network[1])
     if a.child:
         return child(int(a.child[0]), a.child[1], a.replicated, a.network_file)
     sizes = [100] if a.quick else [int(s) for s in a.sizes.split(",")]

@@ -1,9 +1,11 @@
 """One specimen over MPI processes, replicated: the row partition of the solve.
 
-A grid specimen under ``mpiexec`` runs on strips, with nothing replicated
-(:mod:`ncdtruss.strip_run`); this module is the older path that the others take (a
-specimen read from a file, a run that writes a time series or is checkpointed), in which
-every process holds the whole specimen and only the solve is split:
+Every specimen under ``mpiexec ncdtruss run`` runs on strips, with nothing replicated
+(:mod:`ncdtruss.strip_run`: generated, from a positions file, or a network read from a
+file, :mod:`ncdtruss.strip_network`); this module is the older path, which a
+:class:`~ncdtruss.driver.Run` made with a communicator takes (``benchmarks/memory.py
+--replicated`` measures it), in which every process holds the whole specimen and only the
+solve is split:
 
 PETSc holds the distributed objects (the AIJ matrix, the vectors, SNES/KSP and the
 linear solver: MUMPS or GAMG, PETSc's own LU being serial; see :mod:`ncdtruss.newton`).
