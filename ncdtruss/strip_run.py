@@ -288,7 +288,7 @@ class StripRun(Run):
         s = cfg.specimen
         scale = self._model(cfg, s.ax, s.ay)
         self.specimen = sp = self.view = strip_specimen(cfg, comm.tompi4py(), self.radius)
-        self._skey = None           # (a network's: each local bond's place among its update's, serially)
+        self._skey = None           # (a network's: each local bond's key in the serial order of its update)
         if sp.network is not None:  # its own bonds; the first pattern from the topology's search
             check_radius(self.radius, sp.period0)
             self.initial_bonds, self._skey, near = sp.network.bonds, sp.network.bond_index, None
@@ -335,6 +335,7 @@ class StripRun(Run):
                              f"{list(np.asarray(strip['local']))[:2]}, not this strip's [{lay.g0}, {lay.g1}): "
                              "not a checkpoint of this configuration")
         self.state = state
+        state.events = [_with_keys(self.view, e) for e in state.events]
         self._order = np.asarray(strip["order"], np.int64).copy()
         if self._skey is not None:
             self._skey = np.asarray(strip["skey"], np.int64).copy()
@@ -603,6 +604,18 @@ def serial_places(mpi, updates, keys, mask, count):
     out = np.full(len(updates), -1, np.int64)
     out[sel] = start[u] + np.arange(len(sel))
     return out, int(total.sum())
+
+
+def _with_keys(view, e):
+    """An event block of a checkpoint written before the log kept its serial keys and
+    horizontal flags (11 columns, a grid's: global ids) with them; others as they are."""
+    if len(e) != 11:
+        return e
+    from .bonds import pair_keys
+
+    i, j, s = (np.asarray(c, np.int64) for c in e[3:6])
+    hz = horizontal(view, view.layout.local_of(i), view.layout.local_of(j), s).astype(np.int64)
+    return tuple(e) + (pair_keys(i, j, s, view.n_global), hz)
 
 
 def _merge_events(parts):

@@ -230,18 +230,64 @@ if world.getRank() == 0:
     assert np.allclose(x[np.argsort(ids)], ref.positions, rtol=1e-10, atol=1e-12)
     assert np.array_equal(np.sort(keys), np.sort(ref.bonds.keys(n))) and ref.summary["detachments"] > 0
     print("OK final")
+
+# the decisions of one process are every process's, and name the file's ids: two top-row
+# particles out of the solve (the top row is the last process's) end the run, named by the
+# one the serial run names (the first in the top row, sorted by x), not the smaller id
+from mpi4py import MPI
+from ncdtruss.stages import no_load_path, nonfinite_where
+from ncdtruss.state import RunEnded
+
+problem, _ = run.topology.get(run.state)
+named = -1
+if len(v.top) >= 2:
+    row = v.top[np.argsort(v.top_order[v.top])]            # in x order; a pair whose file ids go down
+    k = int(np.flatnonzero(np.diff(v.ids.of(row)) < 0)[0])
+    problem.dm.active[row[k:k + 2]] = False
+    named = int(v.ids.of(row[k:k + 1])[0])                # (the larger file id of the two)
+named = mpi.allreduce(named, op=MPI.MAX)
+assert named >= 0
+reasons = []
+x = run.state.x.copy()
+if lay.g1 < lay.n_global:               # the ghosts above come down 3 (R = 1.56): within reach
+    x[lay.n - lay.above:, 1] -= 3.0
+for check in (lambda: no_load_path(run, run.state, problem, 0.001), lambda: run.check_reach(x),
+              lambda: run.check_reach(run.state.x)):
+    try:
+        check()
+        reasons.append("none")
+    except RunEnded as e:
+        reasons.append(e.reason)
+got = mpi.allgather(reasons)
+assert got[0] == got[1], got
+assert f"top-row particle {named} lost its load path" in got[0][0], got
+assert "ghost band" in got[0][1] and got[0][2] == "none", got
+# a non-finite position on the last process, named by its file id on every process
+st = run.state
+last = world.getRank() == world.getSize() - 1
+own = np.flatnonzero(v.owned_mask)
+if last:
+    st.x[own[5]] = np.nan
+said = mpi.allgather(nonfinite_where(st, run))
+fid5 = mpi.allreduce(int(v.ids.of(own[5:6])[0]) if last else -1, op=MPI.MAX)
+assert said[0] == said[1] == f": particle {fid5} has a non-finite position", said
+if world.getRank() == 0:
+    print("OK decisions")
 """
 
 
 @mpi_only
 def test_a_network_strip_holds_only_its_part(tmp_path):
+    """Each process holds its particles by height and their ghosts (the file's positions of
+    its file ids), the bonds with an owned end with the file's rest lengths; its result's
+    final state, its decisions and its messages are in the file's ids."""
     shuffled_network(tmp_path / "net.vtu", sets=("specimen.nx=16", "specimen.ny=24"))
     script = tmp_path / "strip.py"
     script.write_text(NETWORK_STRIP_SCRIPT)
     p = subprocess.run(["mpiexec", "-n", "2", sys.executable, str(script), str(tmp_path / "net.vtu")],
                        capture_output=True, text=True, env=ENV, timeout=600, cwd=str(tmp_path))
     assert p.returncode == 0, p.stderr[-2000:]
-    assert "OK completed strips 384" in p.stdout and "OK final" in p.stdout, p.stdout
+    assert "OK completed strips 384" in p.stdout and "OK final" in p.stdout and "OK decisions" in p.stdout, p.stdout
 
 
 @mpi_only
@@ -336,3 +382,27 @@ def test_a_network_too_flat_for_its_processes_is_a_clear_error(tmp_path):
     assert "use at most 2 processes" in p.stderr, p.stderr[-1500:]
     _run(tmp_path / "two", [f"specimen.network={tmp_path / 'flat.vtu'}", "load.increments=3"], ranks=2)
     assert read_summary(str(tmp_path / "two"))["distribution"] == "strips"
+
+
+def test_the_events_of_an_older_strip_checkpoint_get_their_serial_keys():
+    """A grid checkpoint on strips written before the log kept its ordering key and
+    horizontal flag (11 columns) is given them at the restart: the pair key in global ids
+    and the initial geometry's horizontal test; a block that has them is left alone."""
+    from ncdtruss.bonds import pair_keys
+    from ncdtruss.strip_run import _with_keys
+
+    lay = Layout(4, 6, 2, 1, 2)
+
+    class View:
+        layout, n_global, period0 = lay, 24, 4.0
+        g = np.arange(lay.g0, lay.g1)
+        positions = np.column_stack([g % 4 + 0.5, g // 4 + 0.5])
+
+    i, j, s = np.array([12, 13, 12]), np.array([13, 17, 15]), np.array([0, 0, -1])
+    e = (np.zeros(3), np.zeros(3), np.zeros(3, int), i, j, s, np.ones(3), np.ones(3), np.zeros(3), np.ones(3, int),
+         np.zeros(3, int))
+    out = _with_keys(View, e)
+    assert len(out) == 13 and all(a is b for a, b in zip(out[:11], e))
+    assert np.array_equal(out[11], pair_keys(i, j, s, 24))
+    assert np.array_equal(out[12], [1, 0, 1])         # (12, 15, -1): the image of 15 is left of 12
+    assert _with_keys(View, out) is out
