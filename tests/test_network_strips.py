@@ -135,22 +135,27 @@ def test_network_ranges_hold_the_ghost_band_and_refuse_thin_strips():
 RUNS = {
     "relaxed": ["scheme.name=relaxed", "load.increments=30"],
     "event": ["scheme.name=event", "solver.engine=snes"],
+    "staggered-strain": ["load.control=strain", "scheme.name=staggered", "load.increments=40"],
 }
+# (case, processes, the generated specimen written as the network)
+EQUALITY = [("relaxed", 2, ()), ("event", 2, ()), ("staggered-strain", 2, ()),
+            ("relaxed", 3, ("specimen.nx=12", "specimen.ny=30"))]
 
 
 @mpi_only
-@pytest.mark.parametrize("case", sorted(RUNS))
-def test_a_shuffled_prestressed_network_on_two_ranks_is_the_serial_run(tmp_path, case):
+@pytest.mark.parametrize("case,ranks,grid", EQUALITY)
+def test_a_shuffled_prestressed_network_on_strips_is_the_serial_run(tmp_path, case, ranks, grid):
+    """On two processes, and on three (a middle strip has ghosts of both neighbours)."""
     import test_mpi
 
-    longest, nbonds, _ = shuffled_network(tmp_path / "net.vtu")
+    longest, nbonds, _ = shuffled_network(tmp_path / "net.vtu", *([grid] if grid else []))
     assert longest > 1.05                                # a bond longer than R
     sets = [f"specimen.network={tmp_path / 'net.vtu'}"] + RUNS[case]
     _run(tmp_path / "serial", sets)
-    p = _run(tmp_path / "mpi", sets, ranks=2)
+    p = _run(tmp_path / "mpi", sets, ranks=ranks)
     assert p.stdout == ""
     sa, sb = read_summary(str(tmp_path / "serial")), read_summary(str(tmp_path / "mpi"))
-    assert sb["distribution"] == "strips" and sb["processes"] == 2 and sa["processes"] == 1
+    assert sb["distribution"] == "strips" and sb["processes"] == ranks and sa["processes"] == 1
     assert sa["initial_bonds"] == sb["initial_bonds"] == nbonds
     assert sa["detachments"] == sb["detachments"] > 50 and sa["attachments"] == sb["attachments"] > 50
     assert sa["outcome"] == sb["outcome"] == "completed"
