@@ -66,7 +66,8 @@ class NetworkStrip:
 def _read_whole(cfg, reach):
     """Rank 0's part: the file's network, checked as a serial run checks it, renumbered by
     height: {"sp": the specimen, "order": file id of each sorted id, "i", "j", "s": the
-    bonds in sorted ids (i < j), "ints": per file id its bottom place and row flags},
+    bonds in sorted ids (i < j), "ints": per file id its places in the bottom and top rows
+    and its row flags},
     and the ghost band."""
     from .driver import make_specimen
 
