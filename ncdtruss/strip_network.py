@@ -30,9 +30,13 @@ TAG = 7511             # point-to-point tags of this module
 def ghost_band(reach: float, longest_bond: float, row: float, slack: float = 0.3) -> float:
     """The height of a network strip's ghost band: the largest search radius ``reach``
     (REACH R) or the longest bond, with the ``slack`` of :func:`~ncdtruss.strips.halo_rows`
-    for the motion under load, and one ``row`` (ay) more, as the grid's ghost rows: the
-    ghosts of the outermost row height are the ones ``StripRun.check_reach`` watches."""
-    return max(float(reach), float(longest_bond)) * (1.0 + slack) + float(row)
+    for the motion under load, and two ``row`` heights (ay) more, as the grid's ghost rows
+    have at most (halo_rows: one for the disorder, one more). The ghosts of the outermost
+    row height are the ones ``StripRun.check_reach`` watches: they start at least
+    (1 + slack) reach + ay away, so the strip allows a local compaction of that gap by
+    about 45 % at the default R, as a grid's last ghost row does (with one row, 23 %: a
+    network run on strips ended for reach where the serial run went on)."""
+    return max(float(reach), float(longest_bond)) * (1.0 + slack) + 2.0 * float(row)
 
 
 @dataclass

@@ -456,10 +456,12 @@ class StripRun(Run):
         hz = horizontal(v, b.i, b.j, b.shift).astype(np.int64)
         return v.ids.bonds(b), values[own], (np.full(len(b), self._updates - 1, np.int64), order, skey, hz)
 
-    def bond_updates(self) -> np.ndarray:
-        """The update that attached each local bond (0: an initial bond), a copy: with the
-        pair, it is the bond's place in the serial bond order (:meth:`piece_frame`)."""
-        return self._order.copy()
+    def bond_updates(self):
+        """(the update that attached each local bond (0: an initial bond), a network's bond
+        keys in that update (:meth:`loggable`; None on a grid, whose key is the pair)),
+        copies: with them a bond's place in the serial bond order is known when a state
+        taken now is written later (:meth:`piece_frame`), whatever the bonds do meanwhile."""
+        return self._order.copy(), (None if self._skey is None else self._skey.copy())
 
     def piece_frame(self, x, period, bonds, updates, fields, attached_keys, row):
         """This process's piece of a written state (collective): :func:`piece_frame`."""
@@ -674,12 +676,14 @@ def piece_frame(run, x, period, bonds, updates, fields, attached_keys, row):
     from .io.series import network_frame
 
     v, lay, ids = run.view, run.view.layout, run.view.ids
+    updates, skeys = updates               # (StripRun.bond_updates of the state's moment)
     assert len(updates) == len(bonds), (len(updates), len(bonds))
     if ids.fid is None:
         keys, places = bonds.keys(lay.n), serial_places
     else:
+        assert len(skeys) == len(bonds), (len(skeys), len(bonds))
         bonds = Bonds(*ids.oriented(bonds.i, bonds.j, bonds.shift), bonds.d0, bonds.born)
-        keys, places = run._skey, serial_places_any
+        keys, places = skeys, serial_places_any
         if attached_keys is not None and len(attached_keys):
             attached_keys = pair_keys(*ids.oriented(*decode_keys(np.asarray(attached_keys, np.int64), lay.n)), lay.n)
     f = network_frame(x, period, bonds, v.positions, np.flatnonzero(v.is_bottom), np.flatnonzero(v.is_top),

@@ -411,3 +411,55 @@ def test_the_events_of_an_older_strip_checkpoint_get_their_serial_keys():
     assert np.array_equal(out[11], pair_keys(i, j, s, 24))
     assert np.array_equal(out[12], [1, 0, 1])         # (12, 15, -1): the image of 15 is left of 12
     assert _with_keys(View, out) is out
+
+
+@mpi_only
+def test_a_network_series_written_every_few_states_on_strips_is_the_serial_one(tmp_path):
+    """With output.every > 1 the last state is written at the end from a snapshot taken
+    when it was recorded; an attach-only update after it changes the bonds (and their
+    keys in the serial order) before it is written. The pieces then still use the
+    snapshot's keys (StripRun.bond_updates): the same states as the serial series, and
+    the last one the serial last state (a hang on one rank, an IndexError on the other,
+    before)."""
+    pytest.importorskip("pyvista")
+    from ncdtruss.io.mesh import read_state
+    from ncdtruss.io.series import Series
+
+    shuffled_network(tmp_path / "net.vtu", sets=("specimen.nx=12", "specimen.ny=14", "specimen.seed=3"), seed=11)
+    sets = [f"specimen.network={tmp_path / 'net.vtu'}", "scheme.name=relaxed", "load.increments=30"]
+    _run(tmp_path / "serial", sets, args=["--write", "vtu", "--every", "7"])
+    _run(tmp_path / "mpi", sets, ranks=2, args=["--write", "vtu", "--every", "7"])
+    a, b = Series(str(tmp_path / "serial" / "network.pvd")), Series(str(tmp_path / "mpi" / "network.pvd"))
+    assert a.states == b.states and len(a.states) > 5 and a.states[-1] % 7 != 0
+    for k in (a.states[1], a.states[-1]):
+        x, y = a.read(k), b.read(k)
+        assert np.allclose(np.asarray(x.points), np.asarray(y.points), rtol=1e-10, atol=1e-12), k
+        for name in ("bond_i", "bond_j", "bond_shift", "born"):
+            assert np.array_equal(np.asarray(x.cell_data[name]), np.asarray(y.cell_data[name])), (k, name)
+    s, m = read_state(str(tmp_path / "serial"), "last"), read_state(str(tmp_path / "mpi"), "last")
+    assert np.array_equal(s.i, m.i) and np.array_equal(s.j, m.j) and np.array_equal(s.shift, m.shift)
+
+
+@mpi_only
+def test_a_network_compacted_to_runaway_on_strips_ends_as_the_serial_run(tmp_path):
+    """A network flowing at fixed load until runaway (relaxed, after_leaving): its strips'
+    reach check (the ghosts of the band's outer row height must stay 1.22 R from every owned
+    particle) must allow the compaction a grid's ghost rows allow, so the run ends as the
+    serial one does, with the same records and events (with a band of one row height above
+    1.3 times the search radius it ended early, with 'solver_failure')."""
+    import test_mpi
+
+    shuffled_network(tmp_path / "net.vtu")
+    sets = [f"specimen.network={tmp_path / 'net.vtu'}", "scheme.name=relaxed", "load.increments=30",
+            "scheme.reattach=after_leaving"]
+    cmd = lambda out: [sys.executable, "-m", "ncdtruss", "run", "-q", "-o", str(out)] + \
+        sum((["--set", s] for s in sets), [])
+    a = subprocess.run(cmd(tmp_path / "serial"), capture_output=True, text=True, env=ENV, timeout=600)
+    b = subprocess.run(["mpiexec", "-n", "2"] + cmd(tmp_path / "mpi"), capture_output=True, text=True, env=ENV,
+                       timeout=600)
+    sa, sb = read_summary(str(tmp_path / "serial")), read_summary(str(tmp_path / "mpi"))
+    assert sa["outcome"] == "runaway" and a.returncode == 3
+    assert (sb["outcome"], b.returncode) == (sa["outcome"], a.returncode), sb["reason"]
+    assert sa["detachments"] == sb["detachments"] and sa["attachments"] == sb["attachments"]
+    test_mpi.assert_same_records(read_records(str(tmp_path / "serial")), read_records(str(tmp_path / "mpi")))
+    test_mpi.assert_same_events(tmp_path / "serial", tmp_path / "mpi")
