@@ -288,7 +288,10 @@ class StripRun(Run):
         s = cfg.specimen
         scale = self._model(cfg, s.ax, s.ay)
         self.specimen = sp = self.view = strip_specimen(cfg, comm.tompi4py(), self.radius)
-        self._skey = None           # (a network's: each local bond's key in the serial order of its update)
+        # a network's: each local bond's key in the serial order of the bonds of its update: the
+        # file's bond index for the initial bonds (update 0), the pair key in file ids for the
+        # attached ones (the two never meet in one sort: _order, the update, comes first)
+        self._skey = None
         if sp.network is not None:  # its own bonds; the first pattern from the topology's search
             check_radius(self.radius, sp.period0)
             self.initial_bonds, self._skey, near = sp.network.bonds, sp.network.bond_index, None
