@@ -4,7 +4,6 @@ sees the file's. The 2-rank run is the serial run of the same file: records to t
 tolerance of tests/test_mpi.py, the same events in the same order (in file ids), the same
 positions.csv, series pieces that make the serial states, a restart from a checkpoint on
 strips equal to the uninterrupted run. And the generalized Layout / Halo, serially."""
-import os
 import shutil
 import subprocess
 import sys
@@ -16,8 +15,8 @@ from ncdtruss.errors import InputError
 from ncdtruss.io.files import read_records, read_summary, read_table
 from ncdtruss.strips import Halo, Layout, network_ranges
 
-ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-           OMPI_MCA_rmaps_base_oversubscribe="1", OMP_NUM_THREADS="1")
+from test_mpi import ENV, _run   # (the same environment and command as the grid's strip tests)
+
 mpi_only = pytest.mark.skipif(shutil.which("mpiexec") is None, reason="no mpiexec")
 
 
@@ -50,17 +49,6 @@ def shuffled_network(path, sets=("specimen.nx=12", "specimen.ny=14"), seed=5, pr
     write_network(str(path), sp.positions[perm], sp.period0, fi, fj, fs, d0, bottom=fid[sp.bottom],
                   top=fid[sp.top])
     return d[k] / radius, len(bi), fid
-
-
-def _run(out, sets, ranks=None, args=()):
-    cmd = [sys.executable, "-m", "ncdtruss", "run", "-q", "-o", str(out), *args]
-    for s in sets:
-        cmd += ["--set", s]
-    if ranks:
-        cmd = ["mpiexec", "-n", str(ranks)] + cmd
-    p = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=600)
-    assert p.returncode == 0, p.stderr[-2000:]
-    return p
 
 
 # -- the layout, serially -------------------------------------------------------------------------
