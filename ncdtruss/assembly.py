@@ -51,6 +51,7 @@ class Pattern:
     _row_range = None   # (lo, hi, first slot) of a restricted pattern's rows
     _nodes = None       # the node map (node_map): the particle blocks by node entry
     _extra_slots = None  # (the load coupling's distinct slots, and where each entry goes)
+    _period_only = False  # the element map holds the period's row and column only (from_bonds(nodes=True))
 
     def __init__(self, edof: np.ndarray, ndof: int, extra=None):
         self.ndof = int(ndof)
@@ -82,7 +83,7 @@ class Pattern:
         return np.repeat(np.arange(self.ndof, dtype=np.int64), np.diff(self.indptr))
 
     @classmethod
-    def from_bonds(cls, bi, bj, edof, gdof, ldof, ndof, extra=None):
+    def from_bonds(cls, bi, bj, edof, gdof, ldof, ndof, extra=None, nodes=False):
         """The same pattern as ``Pattern(edof, ndof, extra)``, built from the particle
         graph instead of sorting every element entry: O(b log b) on the 2b + n node
         pairs, then the 2 × 2 blocks (and the period's row and column) laid out in
@@ -93,6 +94,10 @@ class Pattern:
         bi, bj : (b,) particles of each bond (the rows of ``edof``)
         gdof   : (n, 2) DOF of each particle coordinate or −1; DOFs must be numbered in
                  increasing (particle, coordinate) order, the period ``ldof`` last
+        nodes  : the pattern is for ``component_map(nodes=True)``: a pattern large enough
+                 for the node map then maps only the element entries in the period's row
+                 and column (the only ones that map reads) instead of all 25 b; at
+                 500 x 500 that takes 1.6 KB per particle off the topology build's peak
         """
         self = cls.__new__(cls)
         self.ndof = ndof = int(ndof)
@@ -102,7 +107,9 @@ class Pattern:
         has_l, lcols = g.period_columns(edof, extra)
         self.indptr, self.cols = g.layout(has_l, lcols)
         self.nnz = int(self.indptr[-1])
-        self.valid, self.slot = g.element_slots(edof, self.indptr, lcols)
+        self._entries = _entries(edof) if nodes else None
+        self._period_only = nodes and self._entries >= NODE_MAP_MIN_ENTRIES
+        self.valid, self.slot = g.element_slots(edof, self.indptr, lcols, self._period_only)
         self.diag_slot = g.diagonal_slots(self.indptr)
         g.indptr = self.indptr
         self._graph = g                                  # (for node_map; dropped there)
@@ -130,6 +137,9 @@ class Pattern:
         ek = (self.extra_slot >= a) & (self.extra_slot < z)
         p.extra_slot = self.extra_slot[ek] - a
         p._graph, p._row_range = self._graph, (int(lo), int(hi), a)
+        p._period_only = self._period_only
+        if self._period_only:    # (the entries of the rows [lo, hi) in all, as len(valid) would count them)
+            p._entries = _entries(self.edof, lo, hi)
         return p
 
     def component_map(self, shift, nodes=False):
@@ -144,14 +154,19 @@ class Pattern:
         row and column only."""
         from .element import TANGENT_COMPONENT, TANGENT_POWER, TANGENT_SIGN
 
-        if nodes and self._graph is not None and len(self.valid) >= NODE_MAP_MIN_ENTRIES:
+        entries = self._entries if self._period_only else len(self.valid)
+        if nodes and self._graph is not None and entries >= NODE_MAP_MIN_ENTRIES:
             # the particle blocks by node entries, the entry map for the period's entries only
-            e = self.valid % 25
-            on_l = (e >= 20) | (e % 5 == 4)
-            del e
-            self.valid, self.slot = self.valid[on_l], self.slot[on_l]
-            del on_l
+            if not self._period_only:
+                e = self.valid % 25
+                on_l = (e >= 20) | (e % 5 == 4)
+                del e
+                self.valid, self.slot = self.valid[on_l], self.slot[on_l]
+                del on_l
             self.node_map()
+        elif self._period_only:
+            raise ValueError("a pattern of from_bonds(nodes=True) has no entry map: component_map(nodes=True) "
+                             "only")
         # the entries in slot order, stably (each slot's entries in their order: every CSR
         # value is the same sum in the same order, bit for bit)
         order = np.argsort(self.slot, kind="stable")
@@ -300,6 +315,14 @@ class Pattern:
         return csr_matrix((data, self.cols, self.indptr), shape=(self.ndof, self.ndof))
 
 
+def _entries(edof, lo=None, hi=None) -> int:
+    """The number of element entries of ``edof`` that land in a matrix (both DOFs free),
+    in the rows [lo, hi) if given: what ``len(valid)`` of the full element map is."""
+    ve = edof >= 0
+    rows = ve if lo is None else ve & (edof >= lo) & (edof < hi)
+    return int((rows.sum(1, dtype=np.int64) * ve.sum(1, dtype=np.int64)).sum())
+
+
 class _NodeGraph:
     """The particle graph of a bond set and the CSR layout of its 2 × 2 blocks (the work
     of :meth:`Pattern.from_bonds`). Node entries (p, q) are the particle pairs of the
@@ -374,14 +397,25 @@ class _NodeGraph:
             cols[indptr[ldof]:] = np.concatenate([lcols, [ldof]])
         return indptr, cols
 
-    def element_slots(self, edof, indptr, lcols):
+    def element_slots(self, edof, indptr, lcols, period_only=False):
         """(valid, slot): the flat indices of the element entries (b, 5, 5) that land in
         the matrix and their CSR slots — row start + the column block's offset in the row
-        + the coordinate within the block, broadcast over the four particle blocks."""
-        b, bi, bj, inv, ldof = self.b, self.bi, self.bj, self.inv, self.ldof
-        e_ij, e_ji = inv[:b], inv[b:2 * b]
+        + the coordinate within the block, broadcast over the four particle blocks.
+        ``period_only``: those in the period's row and column only (of the seam bonds)."""
+        b, inv = self.b, self.inv
         self.e_pp = e_pp = np.full(self.n, -1, np.int64)
         e_pp[self.nodes] = inv[2 * b:]
+        if not period_only:
+            return self._slots(edof, indptr, lcols, self.bi, self.bj, inv[:b], inv[b:2 * b])
+        seam = np.flatnonzero(edof[:, 4] >= 0)
+        valid, slot = self._slots(edof[seam], indptr, lcols, self.bi[seam], self.bj[seam], inv[:b][seam],
+                                  inv[b:2 * b][seam], period_only=True)
+        valid = seam[valid // 25] * 25 + valid % 25      # (in the order of the flat indices still)
+        return valid.astype(index_dtype(25 * b)), slot
+
+    def _slots(self, edof, indptr, lcols, bi, bj, e_ij, e_ji, period_only=False):
+        """:meth:`element_slots` of the bonds (rows of ``edof``) given."""
+        b, ldof, e_pp = len(edof), self.ldof, self.e_pp
         it = self.it                                               # slots, and the offsets within rows
         off4 = self.off[np.stack([e_pp[bi], e_ij, e_ji, e_pp[bj]], axis=1)].reshape(b, 2, 2)
         off4 = np.repeat(np.repeat(off4, 2, axis=1), 2, axis=2)
@@ -396,7 +430,10 @@ class _NodeGraph:
             S[:, 4, :4] = indptr[ldof] + np.searchsorted(lcols, edof[:, :4])
             S[:, 4, 4] = indptr[ldof + 1] - 1
         ve = edof >= 0
-        valid = np.flatnonzero((ve[:, :, None] & ve[:, None, :]).ravel()).astype(index_dtype(25 * b))
+        on = ve[:, :, None] & ve[:, None, :]
+        if period_only:
+            on[:, :4, :4] = False
+        valid = np.flatnonzero(on.ravel()).astype(index_dtype(25 * b))
         return valid, S.reshape(-1)[valid]
 
     def diagonal_slots(self, indptr):

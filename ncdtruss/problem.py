@@ -245,7 +245,7 @@ class TrussProblem(FullVectors, BondRows):
             extra = np.column_stack([self.load_rows, np.full(len(self.load_rows), dm.ldof)])
         part = self.partition
         if part is None:
-            self.pattern = Pattern.from_bonds(pi, pj, edof, g, dm.ldof, dm.ndof, extra)
+            self.pattern = Pattern.from_bonds(pi, pj, edof, g, dm.ldof, dm.ndof, extra, nodes=True)
             self._pattern_local_keys = pkeys
             self.needed = None
             local_shift = ps
@@ -253,7 +253,7 @@ class TrussProblem(FullVectors, BondRows):
             loc = part.local_bonds(edof, dm.ldof)
             if extra is not None:
                 extra = extra[(extra[:, 0] >= self.lo) & (extra[:, 0] < self.hi)]
-            full = Pattern.from_bonds(pi[loc], pj[loc], edof[loc], g, dm.ldof, dm.ndof, extra)
+            full = Pattern.from_bonds(pi[loc], pj[loc], edof[loc], g, dm.ldof, dm.ndof, extra, nodes=True)
             self.pattern = full.restrict(self.lo, self.hi)
             self._pattern_local_keys = pkeys[loc]
             local_shift = ps[loc]

@@ -187,7 +187,7 @@ class StripProblem(_StripSums, BondRows):
         extra = None
         if len(self.load_rows_local):
             extra = np.column_stack([self.load_rows_local, np.full(len(self.load_rows_local), self.lloc)])
-        full = Pattern.from_bonds(pi, pj, edof, self.gl, self.lloc, self.ndof_loc, extra)
+        full = Pattern.from_bonds(pi, pj, edof, self.gl, self.lloc, self.ndof_loc, extra, nodes=True)
         main = full.restrict(self.own_lo_loc, self.own_hi_loc)
         self._main = main
         self._take, self._coef = main.component_map(ps, nodes=True)

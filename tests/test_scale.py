@@ -59,11 +59,13 @@ def _entry_and_node_maps(problem, rows=None):
     d, n, f = problem._local_bond_state(x, problem.base_period * (1 - 2e-3))
     k = np.column_stack(stiffness_components(n[:, 0], n[:, 1], d, problem.lbd0, f, problem.c0))
     out = []
-    for nodes in (False, True):
-        p = Pattern.from_bonds(problem.bi, problem.bj, problem.edof, dm.gdof, dm.ldof, dm.ndof, extra)
+    for nodes, lean in ((False, False), (True, False), (True, True)):
+        p = Pattern.from_bonds(problem.bi, problem.bj, problem.edof, dm.gdof, dm.ldof, dm.ndof, extra, nodes=lean)
         if rows is not None:
             p = p.restrict(*rows)
+        entries = len(p.valid)
         take, coef = p.component_map(problem.bs, nodes=nodes)
+        p.entries_mapped = entries
         p.drop_element_map()
         kept = take.nbytes + coef.nbytes + p.slot.nbytes + sum(a.nbytes for a in (p._nodes or {}).values()
                                                              if isinstance(a, np.ndarray))
@@ -90,8 +92,14 @@ def test_the_node_map_gives_the_entry_maps_jacobian_bit_for_bit(control, rows, m
     try:
         assert problem.pattern._nodes is not None          # what a large problem uses
         cut = None if rows is None else (7, problem.ndof - 5)
-        (entry, entry_bytes, pe), (node, node_bytes, pn) = _entry_and_node_maps(problem, cut)
+        (entry, entry_bytes, pe), (node, node_bytes, pn), (lean, lean_bytes, pl) = _entry_and_node_maps(problem, cut)
         assert np.array_equal(entry.view(np.int64), node.view(np.int64))
+        # a pattern built for the node map (from_bonds(nodes=True)) maps only the period's
+        # entries from the start: the same maps and values, a fraction of the entries mapped
+        assert np.array_equal(lean.view(np.int64), node.view(np.int64))
+        assert lean_bytes == node_bytes and np.array_equal(pl.slot, pn.slot)
+        assert np.array_equal(pl._lslots, pn._lslots)
+        assert pl.entries_mapped == len(pl.slot) < 0.25 * pn.entries_mapped
         nd = pn._nodes
         assert len(nd["full_slot"]) > 0.8 * (len(nd["full_slot"]) + len(nd["rest"][0][0]))  # mostly 2 x 2 blocks
         assert node_bytes < 0.35 * entry_bytes
