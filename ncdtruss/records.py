@@ -109,7 +109,9 @@ def make_row(run, st, branch, increment, rnd, elastic, force, sigma, u, rattlers
 @dataclass
 class Result:
     """What a run returns: records and events as arrays (dicts of columns), a summary,
-    and the final state (specimen, bonds, positions, period)."""
+    and the final state (specimen, bonds, positions, period). A run on strips (mpiexec)
+    gives each process's owned part of the final state: its bonds and the positions of
+    the particles ``particle_ids`` (the user's ids; None: every particle, in order)."""
     records: dict
     events: dict
     summary: dict
@@ -117,6 +119,7 @@ class Result:
     bonds: object = None
     positions: np.ndarray = None
     period: float = None
+    particle_ids: np.ndarray = None
 
     @property
     def outcome(self) -> str:

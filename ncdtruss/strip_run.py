@@ -545,8 +545,8 @@ class StripRun(Run):
     def result(self, wall: float = 0.0, gather=False):
         """The run's result; at the end of the run (collective) with every process's events
         on rank 0, in each update's (kind, pair) order, and the specimen's sums; with
-        ``gather`` (collective) the events too. Its final state is this process's: a grid's
-        local arrays; a network's owned part in the file's ids (:func:`network_final_state`)."""
+        ``gather`` (collective) the events too. Its final state is this process's owned
+        part in the user's ids (:func:`owned_final_state`)."""
         st = self.state
         at_end = getattr(self, "_at_end", False)
         saved = self._own_events = st.events
@@ -558,8 +558,7 @@ class StripRun(Run):
             res = build_result(self, st, wall)
         finally:
             st.events = saved
-        if self.view.ids.fid is not None:
-            network_final_state(self.view, st, res)
+        owned_final_state(self.view, st, res)
         s = res.summary
         s["particles"] = self.view.n_global
         s["distribution"] = "strips"
@@ -574,11 +573,12 @@ class StripRun(Run):
         return res
 
 
-def network_final_state(view, st, res):
-    """A network strip's final state in ``res`` as the user's: ``res.bonds`` the bonds this
-    process owns (first particle owned) in the file's ids, ``res.positions`` its owned
-    particles' positions and ``res.particle_ids`` their file ids (the processes' parts
-    together are the serial result's, particle for particle and bond for bond)."""
+def owned_final_state(view, st, res):
+    """A strip's final state in ``res`` as the user's: ``res.bonds`` the bonds this process
+    owns (first particle owned) in the user's ids (a grid's global ids, a network's file
+    ids), ``res.positions`` its owned particles' positions and ``res.particle_ids`` their
+    ids (the processes' parts together are the serial result's, particle for particle and
+    bond for bond)."""
     own = np.flatnonzero(view.owned_mask)
     res.bonds = view.ids.bonds(st.bonds.take(view.owned_bonds(st.bonds)))
     res.positions, res.particle_ids = st.x[own].copy(), view.ids.of(own)

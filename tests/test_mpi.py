@@ -184,6 +184,17 @@ assert np.array_equal(np.sort(keys), np.sort(ref.keys(n)))
 res = run.run()
 if world.getRank() == 0:
     print("OK", res.summary["outcome"], res.summary["distribution"], res.summary["particles"])
+# the final state in global ids: the processes' owned parts together are the serial result's
+ids = np.concatenate(mpi.allgather(res.particle_ids))
+x = np.concatenate(mpi.allgather(res.positions))
+fkeys = np.concatenate(mpi.allgather(res.bonds.keys(n)))
+if world.getRank() == 0:
+    from ncdtruss.driver import Run
+    ref = Run(cfg).run()
+    assert np.array_equal(np.sort(ids), np.arange(n))
+    assert np.allclose(x[np.argsort(ids)], ref.positions, rtol=1e-8, atol=1e-10)
+    assert np.array_equal(np.sort(fkeys), np.sort(ref.bonds.keys(n))) and ref.summary["detachments"] > 0
+    print("OK final")
 
 # a decision that only one process can see is taken by all: a top-row particle out of the
 # solve (the top row is the last process's) ends the run everywhere, named by its global id
@@ -241,13 +252,15 @@ if world.getRank() == 0:
 
 def test_a_run_on_strips_holds_only_its_strip(tmp_path):
     """Under mpiexec each process holds its rows and the ghost rows (the serial positions
-    there), and the bonds with an owned end: counted once, they are the serial bonds."""
+    there), and the bonds with an owned end: counted once, they are the serial bonds; its
+    result's final state is its owned part, in global ids."""
     script = tmp_path / "strips.py"
     script.write_text(STRIP_SCRIPT)
     p = subprocess.run(["mpiexec", "-n", "2", sys.executable, str(script)], capture_output=True, text=True,
                        env=ENV, timeout=600, cwd=str(tmp_path))
     assert p.returncode == 0, p.stderr[-2000:]
-    assert "OK completed strips 600" in p.stdout and "OK decisions" in p.stdout and "OK where" in p.stdout
+    for said in ("OK completed strips 600", "OK final", "OK decisions", "OK where"):
+        assert said in p.stdout, said
 
 
 CHECKPOINT_SCRIPT = """
