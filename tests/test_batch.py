@@ -19,9 +19,22 @@ def _cfg(k=0, engine="auto", **kw):
 
 
 def _events(res):
-    """The event log as sorted rows (the order within one state may differ)."""
+    """The event log's rows, in order (within one update: the scalar path's bond order)."""
     e = res.events
-    return sorted(zip(e["state"], e["kind"], e["i"], e["j"], e["shift"]))
+    return list(zip(e["state"], e["kind"], e["i"], e["j"], e["shift"]))
+
+
+def _out_of_key_order(res, since=0):
+    """How many rows of the event log (of the states from ``since`` on) come before a row
+    of the same state and kind with a smaller pair key: rows that the lanes' pair sets
+    (in key order) would have swapped."""
+    from ncdtruss.bonds import pair_keys
+
+    e = res.events
+    key = pair_keys(e["i"], e["j"], e["shift"], res.specimen.n)
+    state, kind = np.asarray(e["state"]), np.asarray(e["kind"])
+    same = (state[1:] == state[:-1]) & (kind[1:] == kind[:-1]) & (state[1:] >= since)
+    return int(np.count_nonzero(same & (key[1:] < key[:-1])))
 
 
 def _close(a, b, rtol):
@@ -39,23 +52,26 @@ def _close(a, b, rtol):
             assert np.array_equal(x, y), c
 
 
-@pytest.mark.parametrize("kw", [
-    dict(),                                                          # the default specimen and cycle
-    dict(load__control="strain", load__increments=40),
-    dict(scheme__reattach="after_leaving", load__increments=50, specimen__disorder=0.3,
-         load__targets=[0.0, -0.013, 0.0]),
-    dict(specimen__disorder=0.3, material__detach_strain=0.004),
+@pytest.mark.parametrize("kw, swapped", [
+    (dict(), 9),                                                     # the default specimen and cycle
+    (dict(load__control="strain", load__increments=40), 110),
+    (dict(scheme__reattach="after_leaving", load__increments=50, specimen__disorder=0.3,
+          load__targets=[0.0, -0.013, 0.0]), 0),
+    (dict(specimen__disorder=0.3, material__detach_strain=0.004), 2),
 ])
-def test_the_batch_engine_gives_the_scalar_paths_answer(kw):
+def test_the_batch_engine_gives_the_scalar_paths_answer(kw, swapped):
     """Same events (the event loads are found to scheme.load_tol = 1e-9 of the branch,
-    Newton to 1e-12 c0), the same events at the same states, records equal to 1e-7 of
-    each column's scale (measured: <= 1.1e-8, an event whose function barely crosses
-    zero is located less sharply by both)."""
+    Newton to 1e-12 c0), the same events at the same states in the same order, records
+    equal to 1e-7 of each column's scale (measured: <= 1.1e-8, an event whose function
+    barely crosses zero is located less sharply by both). ``swapped``: the log's rows
+    out of pair-key order (measured; a bond attached earlier detaching in one update
+    with an older one), which the lanes' pair sets, in key order, must not reorder."""
     a = run(_cfg(engine="snes", **kw))
     b = run_batch([_cfg(**kw)])[0]
     assert a.outcome == b.outcome and a.summary["detachments"] > 10
     _close(a, b, 1e-7)
     assert _events(a) == _events(b)
+    assert (_out_of_key_order(a) > 0) == (swapped > 0)
     for key in ("detachments", "attachments", "states", "initial_bonds", "final_bonds"):
         assert a.summary[key] == b.summary[key], key
     # to rounding: the scalar path's matrix pattern also holds the pairs within 1.02 R, so
@@ -73,6 +89,46 @@ def test_a_batch_gives_each_specimen_what_it_gets_alone():
             assert np.array_equal(r.records[c], alone.records[c]), c
         for c in r.events:
             assert np.array_equal(r.events[c], alone.events[c]), c
+
+
+def test_a_network_logs_its_events_in_the_files_bond_order(tmp_path):
+    """A network's initial bonds are the file's, in its order (here not the pair keys'
+    order: the file's particles are shuffled); the scalar path logs the detachments of
+    one update in that order, and so does the batch engine."""
+    from test_network_strips import shuffled_network
+
+    shuffled_network(tmp_path / "net.vtu")
+    kw = dict(specimen__network=str(tmp_path / "net.vtu"))
+    a = run(_cfg(engine="snes", **kw))
+    b = run_batch([_cfg(**kw)])[0]
+    assert a.outcome == b.outcome == "completed" and a.summary["detachments"] > 50
+    _close(a, b, 1e-7)
+    assert _events(a) == _events(b)
+    assert _out_of_key_order(a) > 10           # (measured: 25 of 185 rows)
+
+
+def test_a_lane_handed_to_the_scalar_path_keeps_the_scalar_bond_order(monkeypatch):
+    """The lane's bonds go to the scalar path in its order, so the detachments it logs
+    after the handover are in the order of a run on the scalar path throughout."""
+    from ncdtruss.batch import engine as E
+
+    handed = []
+    handover = E.Engine.handover
+
+    def spy(self, lane):
+        handed.append(len(lane.st.records))
+        return handover(self, lane)
+
+    monkeypatch.setattr(E.Engine, "handover", spy)
+    kw = dict(specimen__disorder=0.9, load__targets=[0.0, -0.08], load__increments=30)
+    a = run(_cfg(engine="snes", **kw))
+    b = run_batch([_cfg(**kw)])[0]
+    assert a.outcome == b.outcome == "runaway"
+    assert len(handed) == 1 and 10 < handed[0] < len(b.records["state"]) - 10   # (measured: after state 54 of 79)
+    _close(a, b, 1e-7)
+    assert _events(a) == _events(b)
+    assert np.count_nonzero(np.asarray(a.events["state"]) >= handed[0]) > 100   # (measured: 713 rows)
+    assert _out_of_key_order(a, since=handed[0]) > 0                              # (measured: 85)
 
 
 def test_a_specimen_that_needs_the_ladder_goes_on_in_the_scalar_path():

@@ -43,6 +43,9 @@ class LaneBook:
         st.last_detached = len(det) > 0
         if not (len(det) or len(att)):
             return False
+        if len(det) > 1:      # logged in the scalar path's bond order (the attached are in it: key order)
+            o = pairs.scalar_order(det)
+            det, lengths = det[o], lengths[o]
         if st.new_avalanche:
             st.avalanche += 1
             st.new_avalanche = False
@@ -122,9 +125,10 @@ class LaneBook:
         self.solver.destroy()
 
     def sync(self):
-        """The state as the scalar path keeps it (bonds as arrays; no live topology)."""
+        """The state as the scalar path keeps it (bonds as arrays, in its order; no live
+        topology)."""
         st = self.st
-        st.bonds = self.pairs.bonds()
+        st.bonds = self.pairs.scalar_bonds()
         st.topology_x = None
         return st
 

@@ -57,9 +57,18 @@ class PairSet:
     bond    : (p,) bool, the pair is bonded
     d0      : (p,) float, rest length (1 where not bonded)
     born    : (p,) int64, the state after which the bond was made
+    made, rank : (p,) int64, a bond's place in the scalar path's bond order, which is
+              (made, rank): the initial bonds in their order (a network's: the file's),
+              then each update's attached bonds appended in key order (attach_detach.update).
+              made is 0 for an initial bond, 1 + the state of the update for an attached
+              one (each update follows a recorded state); rank the index among the
+              initial bonds, or the pair key. (``born`` does not do: a network file may
+              set it.)
+
+    ``order``: (made, rank) of ``bonds`` (default: initial bonds in their order).
     """
 
-    def __init__(self, x, period, bonds: Bonds, radius, n, rows):
+    def __init__(self, x, period, bonds: Bonds, radius, n, rows, order=None):
         self.n = n
         self.rows = rows         # (top, bottom) particle indices (the affine part of the motion)
         self.radius = radius
@@ -76,6 +85,11 @@ class PairSet:
         self.d0[at] = bonds.d0
         self.born = np.zeros(p, np.int64)
         self.born[at] = bonds.born
+        made, rank = order if order is not None else (0, np.arange(len(bonds), dtype=np.int64))
+        self.made = np.zeros(p, np.int64)
+        self.made[at] = made
+        self.rank = np.zeros(p, np.int64)
+        self.rank[at] = rank
         self.x_ref = np.array(x, float)
         self.period_ref = float(period)
         self.near_top = None     # (rules.top_reaction: the pairs with an end on the top row)
@@ -86,6 +100,22 @@ class PairSet:
     def bonds(self) -> Bonds:
         """The bond set (in key order)."""
         b = self.bond
+        return Bonds(self.i[b], self.j[b], self.s[b], self.d0[b].copy(), self.born[b].copy())
+
+    def order(self):
+        """(made, rank) of :meth:`bonds` (a new pair set of the same bonds keeps them)."""
+        b = self.bond
+        return self.made[b], self.rank[b]
+
+    def scalar_order(self, idx):
+        """The permutation that puts the bonds of pair indices ``idx`` in the scalar
+        path's bond order."""
+        return np.lexsort((self.rank[idx], self.made[idx]))
+
+    def scalar_bonds(self) -> Bonds:
+        """The bond set in the scalar path's bond order (the state a lane hands over)."""
+        b = np.flatnonzero(self.bond)
+        b = b[self.scalar_order(b)]
         return Bonds(self.i[b], self.j[b], self.s[b], self.d0[b].copy(), self.born[b].copy())
 
     def stale(self, x, period) -> bool:

@@ -35,6 +35,8 @@ def lane_update(pairs, solve, d, radius, detach_strain, c0, state_index, blocked
     bond[attach] = True
     pairs.d0[attach] = d[attach]
     pairs.born[attach] = state_index
+    pairs.made[attach] = state_index + 1        # (their place in the scalar bond order: PairSet)
+    pairs.rank[attach] = pairs.key[attach]
     return detach, lengths, e_det, attach, blocked
 
 

@@ -123,7 +123,8 @@ class Lane(LaneBook):
             x, st.period, self.d, self.nx, self.ny, self.g, stale = geo
             st.x = x.copy()
         if stale:        # a pair outside the set may come within R
-            self.pairs = PairSet(st.x, st.period, self.pairs.bonds(), self.radius, self.specimen.n, self.rows)
+            self.pairs = PairSet(st.x, st.period, self.pairs.bonds(), self.radius, self.specimen.n, self.rows,
+                                 self.pairs.order())
             # the same bonds: the same DOF map (as the scalar path, which builds it when the
             # bonds change): the unknowns keep their layout in the middle of a step or a
             # root bracket (a map rebuilt at the new positions could differ there)
