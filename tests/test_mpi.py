@@ -35,25 +35,30 @@ CASES = {
     "staggered-strain": ["load.control=strain", "scheme.name=staggered", "specimen.nx=12",
                          "specimen.ny=16", "load.increments=40"],
     "gamg": ["solver.linear=gamg", "specimen.nx=12", "specimen.ny=12", "load.increments=30", "scheme.name=relaxed"],
-    # the default scheme, exact: under MPI it runs on the scalar (SNES) path, so the serial run does too
-    "event-stress": ["scheme.name=event", "solver.engine=snes"],
-    "event-strain": ["scheme.name=event", "solver.engine=snes", "load.control=strain", "load.increments=20",
-                     "specimen.nx=8", "specimen.ny=12"],
+    # the default scheme as a user runs it: serially through the batch engine, under MPI on
+    # the scalar (SNES) path on strips
+    "event-stress": ["scheme.name=event"],
+    "event-strain": ["scheme.name=event", "load.control=strain", "load.increments=20", "specimen.nx=8",
+                     "specimen.ny=12"],
 }
 
 
 # relative to each column's scale: the event scheme's event loads agree to its root
 # tolerance (scheme.load_tol = 1e-9 of the branch), not to the solver's
 TOLERANCE = {"event-stress": 1e-8, "event-strain": 1e-8}
+# the serial run goes through the batch engine, which counts its Newton iterations its own way
+BATCH = ("event-stress", "event-strain")
 
 
-def assert_same_records(a, b, tol=1e-10):
+def assert_same_records(a, b, tol=1e-10, its=True):
     """Records (column -> array) equal to ``tol`` of each float column's scale, integers
-    exactly, Newton's iteration counts within one."""
+    exactly, Newton's iteration counts within one (not compared without ``its``)."""
     assert len(a["state"]) == len(b["state"]) > 10
     for k in a:
         x, y = np.asarray(a[k]), np.asarray(b[k])
         if k == "newton_its":
+            if not its:
+                continue
             # solver work, not a result: the two LUs (MUMPS on two ranks, PETSc's serially)
             # round differently, which can move a convergence test by one iteration
             assert np.abs(x - y).max() <= 1 and abs(int(x.sum()) - int(y.sum())) <= 0.02 * x.sum(), k
@@ -79,7 +84,7 @@ def test_two_ranks_give_the_serial_records(tmp_path, case):
     p = _run(tmp_path / "mpi", sets, ranks=2)
     assert p.stdout == ""  # -q, and no rank prints anything else
     assert_same_records(read_records(str(tmp_path / "serial")), read_records(str(tmp_path / "mpi")),
-                        TOLERANCE.get(case, 1e-10))
+                        TOLERANCE.get(case, 1e-10), its=case not in BATCH)
     assert_same_events(tmp_path / "serial", tmp_path / "mpi")
     sa, sb = read_summary(str(tmp_path / "serial")), read_summary(str(tmp_path / "mpi"))
     assert sa["processes"] == 1 and sb["processes"] == 2
@@ -407,6 +412,8 @@ def test_every_collective_decision_at_once_on_strips(tmp_path):
     pytest.importorskip("pyvista")
     from ncdtruss.io.series import Series
 
+    # (serially on the SNES path, which checkpoints take anyway: the last state's bonds are
+    # compared in its order; the batch engine writes a state's bonds in pair-key order)
     sets = ["scheme.name=event", "solver.engine=snes", "specimen.ny=12", "output.flush_seconds=0.01"]
     args = ["--write", "vtu,xdmf", "--topology-changes", "--checkpoint-every", "5"]
     _run(tmp_path / "serial", sets, args=args)

@@ -122,7 +122,7 @@ def test_network_ranges_hold_the_ghost_band_and_refuse_thin_strips():
 
 RUNS = {
     "relaxed": ["scheme.name=relaxed", "load.increments=30"],
-    "event": ["scheme.name=event", "solver.engine=snes"],
+    "event": ["scheme.name=event"],     # (serially through the batch engine)
     "staggered-strain": ["load.control=strain", "scheme.name=staggered", "load.increments=40"],
 }
 # (case, processes, the generated specimen written as the network)
@@ -149,7 +149,8 @@ def test_a_shuffled_prestressed_network_on_strips_is_the_serial_run(tmp_path, ca
     assert sa["outcome"] == sb["outcome"] == "completed"
     ra, rb = read_records(str(tmp_path / "serial")), read_records(str(tmp_path / "mpi"))
     assert ra["U"][0] > 1e-6 * abs(ra["U"]).max() and ra["load"][0] == 0.0   # prestressed: energy at zero load
-    test_mpi.assert_same_records(ra, rb, 1e-8 if case == "event" else 1e-10)
+    # (the batch engine counts its Newton iterations its own way)
+    test_mpi.assert_same_records(ra, rb, 1e-8 if case == "event" else 1e-10, its=case != "event")
     ea, eb = read_table(str(tmp_path / "serial" / "events.csv")), read_table(str(tmp_path / "mpi" / "events.csv"))
     assert len(ea["i"]) > 100
     for k in ("state", "kind", "i", "j", "shift", "avalanche"):
