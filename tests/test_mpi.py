@@ -157,6 +157,25 @@ def test_two_ranks_write_the_series_in_pieces_that_make_the_serial_states(tmp_pa
     assert np.allclose(a.positions, b.positions, rtol=1e-10, atol=1e-12)
 
 
+def with_final_state_check(script, rtol, atol):
+    """``script`` (a strip run's, with ``res`` its result, ``cfg``, ``n``, ``mpi`` and
+    ``world``) with its ``#FINAL_STATE`` line made the check that the processes' owned
+    final states together are the serial run's: every particle once, its position (to
+    rtol, atol), and the bonds by pair key (printing "OK final")."""
+    return script.replace("#FINAL_STATE", f"""
+ids = np.concatenate(mpi.allgather(res.particle_ids))
+x = np.concatenate(mpi.allgather(res.positions))
+fkeys = np.concatenate(mpi.allgather(res.bonds.keys(n)))
+if world.getRank() == 0:
+    from ncdtruss.driver import Run
+    ref = Run(cfg).run()
+    assert np.array_equal(np.sort(ids), np.arange(n))
+    assert np.allclose(x[np.argsort(ids)], ref.positions, rtol={rtol}, atol={atol})
+    assert np.array_equal(np.sort(fkeys), np.sort(ref.bonds.keys(n))) and ref.summary["detachments"] > 0
+    print("OK final")
+""")
+
+
 STRIP_SCRIPT = """
 import numpy as np
 from ncdtruss._petsc import get_petsc
@@ -190,16 +209,7 @@ res = run.run()
 if world.getRank() == 0:
     print("OK", res.summary["outcome"], res.summary["distribution"], res.summary["particles"])
 # the final state in global ids: the processes' owned parts together are the serial result's
-ids = np.concatenate(mpi.allgather(res.particle_ids))
-x = np.concatenate(mpi.allgather(res.positions))
-fkeys = np.concatenate(mpi.allgather(res.bonds.keys(n)))
-if world.getRank() == 0:
-    from ncdtruss.driver import Run
-    ref = Run(cfg).run()
-    assert np.array_equal(np.sort(ids), np.arange(n))
-    assert np.allclose(x[np.argsort(ids)], ref.positions, rtol=1e-8, atol=1e-10)
-    assert np.array_equal(np.sort(fkeys), np.sort(ref.bonds.keys(n))) and ref.summary["detachments"] > 0
-    print("OK final")
+#FINAL_STATE
 
 # a decision that only one process can see is taken by all: a top-row particle out of the
 # solve (the top row is the last process's) ends the run everywhere, named by its global id
@@ -260,7 +270,7 @@ def test_a_run_on_strips_holds_only_its_strip(tmp_path):
     there), and the bonds with an owned end: counted once, they are the serial bonds; its
     result's final state is its owned part, in global ids."""
     script = tmp_path / "strips.py"
-    script.write_text(STRIP_SCRIPT)
+    script.write_text(with_final_state_check(STRIP_SCRIPT, 1e-8, 1e-10))   # (event scheme: root tolerance)
     p = subprocess.run(["mpiexec", "-n", "2", sys.executable, str(script)], capture_output=True, text=True,
                        env=ENV, timeout=600, cwd=str(tmp_path))
     assert p.returncode == 0, p.stderr[-2000:]

@@ -15,7 +15,7 @@ from ncdtruss.errors import InputError
 from ncdtruss.io.files import read_records, read_summary, read_table
 from ncdtruss.strips import Halo, Layout, network_ranges
 
-from test_mpi import ENV, _run   # (the same environment and command as the grid's strip tests)
+from test_mpi import ENV, _run, with_final_state_check   # (the same environment, command and checks as the grid's)
 
 mpi_only = pytest.mark.skipif(shutil.which("mpiexec") is None, reason="no mpiexec")
 
@@ -214,16 +214,7 @@ res = run.run()
 if world.getRank() == 0:
     print("OK", res.summary["outcome"], res.summary["distribution"], res.summary["particles"])
 # the final state in the file's ids: the processes' parts together are the serial result's
-from ncdtruss.driver import Run
-ids = np.concatenate(mpi.allgather(res.particle_ids))
-x = np.concatenate(mpi.allgather(res.positions))
-keys = np.concatenate(mpi.allgather(res.bonds.keys(n)))
-if world.getRank() == 0:
-    ref = Run(cfg).run()
-    assert np.array_equal(np.sort(ids), np.arange(n))
-    assert np.allclose(x[np.argsort(ids)], ref.positions, rtol=1e-10, atol=1e-12)
-    assert np.array_equal(np.sort(keys), np.sort(ref.bonds.keys(n))) and ref.summary["detachments"] > 0
-    print("OK final")
+#FINAL_STATE
 
 # the decisions of one process are every process's, and name the file's ids: two top-row
 # particles out of the solve (the top row is the last process's) end the run, named by the
@@ -277,7 +268,7 @@ def test_a_network_strip_holds_only_its_part(tmp_path):
     final state, its decisions and its messages are in the file's ids."""
     shuffled_network(tmp_path / "net.vtu", sets=("specimen.nx=16", "specimen.ny=24"))
     script = tmp_path / "strip.py"
-    script.write_text(NETWORK_STRIP_SCRIPT)
+    script.write_text(with_final_state_check(NETWORK_STRIP_SCRIPT, 1e-10, 1e-12))
     p = subprocess.run(["mpiexec", "-n", "2", sys.executable, str(script), str(tmp_path / "net.vtu")],
                        capture_output=True, text=True, env=ENV, timeout=600, cwd=str(tmp_path))
     assert p.returncode == 0, p.stderr[-2000:]
