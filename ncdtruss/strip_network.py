@@ -94,12 +94,20 @@ def _read_whole(cfg, reach):
     return dict(sp=sp, order=order, i=i, j=j, s=s, ints=ints), ghost_band(reach, longest, cfg.specimen.ay)
 
 
-def _mine(w, starts, q):
-    """File indices of the bonds with an end owned by process ``q``, in pair-key order."""
-    i, j, s = w["i"], w["j"], w["s"]
-    own0, own1 = starts[q], starts[q + 1]
-    mine = np.flatnonzero(((i >= own0) & (i < own1)) | ((j >= own0) & (j < own1)))
-    return mine[np.argsort(pair_keys(i[mine], j[mine], s[mine], len(w["order"])), kind="stable")]
+def bonds_by_owner(i, j, s, n, starts) -> list:
+    """For each process q (owning the sorted ids [starts[q], starts[q + 1])), the indices
+    of the bonds (i < j, in sorted ids) with an end it owns, in pair-key order: one sort
+    of all the bonds, not one per process (rank 0's set-up is O(B log B) at any P)."""
+    ko = np.argsort(pair_keys(i, j, s, n), kind="stable")
+    oi = np.searchsorted(starts, i[ko], side="right") - 1
+    oj = np.searchsorted(starts, j[ko], side="right") - 1
+    two = oj != oi                                     # (a bond across two strips: in both)
+    owner = np.concatenate([oi, oj[two]])
+    place = np.concatenate([np.arange(len(ko)), np.flatnonzero(two)])
+    o = np.lexsort((place, owner))
+    owner, place = owner[o], place[o]
+    cut = np.searchsorted(owner, np.arange(len(starts)))
+    return [ko[place[cut[q]:cut[q + 1]]] for q in range(len(starts) - 1)]
 
 
 def _pieces(w, starts, lo, hi, q):
@@ -107,7 +115,7 @@ def _pieces(w, starts, lo, hi, q):
     place, top place, is bottom, is top), bonds (b, 5) (local i, j, shift, born, file index), d0."""
     sp, i, j, s = w["sp"], w["i"], w["j"], w["s"]
     fid = w["order"][lo[q]:hi[q]]
-    mine = _mine(w, starts, q)
+    mine = w["mine"][q]
     if len(mine) and (i[mine].min() < lo[q] or j[mine].max() >= hi[q]):
         raise AssertionError("a bond of an owned particle reaches past the ghost band")   # (H >= the longest)
     ints = np.column_stack([fid, w["ints"][fid]]).astype(np.int64)
@@ -131,8 +139,9 @@ def read_network_strip(cfg, mpi, reach) -> NetworkStrip:
         w, band = _read_whole(cfg, reach)
         sp = w["sp"]
         starts, lo, hi = network_ranges(sp.positions[w["order"], 1], size, band, cfg.specimen.network)
+        w["mine"] = bonds_by_owner(w["i"], w["j"], w["s"], len(w["order"]), np.asarray(starts))
         whole.update(w)
-        counts = [(int(hi[q] - lo[q]), len(_mine(w, starts, q))) for q in range(size)]
+        counts = [(int(hi[q] - lo[q]), len(w["mine"][q])) for q in range(size)]
         return starts, lo, hi, band, float(sp.period0), len(sp.top), len(sp.bottom), counts
 
     starts, lo, hi, band, period, ntop, nbottom, counts = _on_root(mpi, read, share=True)

@@ -443,3 +443,32 @@ def test_a_network_compacted_to_runaway_on_strips_ends_as_the_serial_run(tmp_pat
     assert sa["detachments"] == sb["detachments"] and sa["attachments"] == sb["attachments"]
     test_mpi.assert_same_records(read_records(str(tmp_path / "serial")), read_records(str(tmp_path / "mpi")))
     test_mpi.assert_same_events(tmp_path / "serial", tmp_path / "mpi")
+
+
+def test_rank_0_splits_the_bonds_among_the_processes_with_one_sort():
+    """The bonds each process receives (an end it owns, in pair-key order) from one sort of
+    all of them equal the plain definition, process by process, across strips of any size
+    (an empty strip included)."""
+    from ncdtruss.bonds import pair_keys
+    from ncdtruss.strip_network import bonds_by_owner
+
+    rng = np.random.default_rng(11)
+    n = 400
+    i = rng.integers(0, n, 3000)
+    j = np.minimum(i + rng.integers(1, 40, len(i)), n - 1)
+    keep = i < j
+    i, j = i[keep], j[keep]
+    s = rng.integers(-1, 2, len(i))
+    keys = pair_keys(i, j, s, n)
+    _, first = np.unique(keys, return_index=True)          # (a network's bonds are distinct pairs)
+    first = rng.permutation(first)                          # (in any file order)
+    i, j, s = i[first], j[first], s[first]
+    starts = np.array([0, 90, 90, 250, 251, n])
+    got = bonds_by_owner(i, j, s, n, starts)
+    assert len(got) == 5 and len(got[1]) == 0
+    for q in range(5):
+        a, b = starts[q], starts[q + 1]
+        mine = np.flatnonzero(((i >= a) & (i < b)) | ((j >= a) & (j < b)))
+        want = mine[np.argsort(pair_keys(i[mine], j[mine], s[mine], n), kind="stable")]
+        assert np.array_equal(got[q], want), q
+    assert sum(len(g) for g in got) > len(i)                # (the bonds across strips in two)
