@@ -131,9 +131,10 @@ def test_a_lane_handed_to_the_scalar_path_keeps_the_scalar_bond_order(monkeypatc
     assert _out_of_key_order(a, since=handed[0]) > 0                              # (measured: 85)
 
 
-def test_a_specimen_that_needs_the_ladder_goes_on_in_the_scalar_path():
-    """A runaway: Newton fails in the fixed-load flow, the lane leaves the batch and the
-    scalar path's descent finds the runaway; the records up to there are the batch's."""
+def test_a_runaway_in_the_batch_ends_at_the_scalar_paths_load():
+    """A runaway: the batch engine ends the run as the scalar path does, at its load (to
+    1e-8). (This specimen no longer leaves the batch on its way there; a lane that does is
+    test_a_lane_handed_to_the_scalar_path_keeps_the_scalar_bond_order's.)"""
     kw = dict(specimen__disorder=0.8, load__targets=[0.0, -0.05, 0.0], load__increments=30)
     a = run(_cfg(engine="snes", **kw))
     b = run_batch([_cfg(**kw)])[0]
