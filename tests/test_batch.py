@@ -37,6 +37,15 @@ def _out_of_key_order(res, since=0):
     return int(np.count_nonzero(same & (key[1:] < key[:-1])))
 
 
+def _same_final_bonds(a, b):
+    """The final bond sets equal in the scalar path's order (its bond array's: initial
+    bonds in theirs, then each update's attachments in key order), rest lengths to
+    rounding (an attached bond's is its length at the event, found to the root tolerance)."""
+    assert np.array_equal(a.bonds.i, b.bonds.i) and np.array_equal(a.bonds.j, b.bonds.j)
+    assert np.array_equal(a.bonds.shift, b.bonds.shift)
+    assert np.allclose(a.bonds.d0, b.bonds.d0, rtol=1e-7, atol=0)
+
+
 def _close(a, b, rtol):
     """Records equal to ``rtol`` of each column's scale; integer columns exactly (but the
     Newton iteration counts, which the two paths count differently)."""
@@ -72,6 +81,7 @@ def test_the_batch_engine_gives_the_scalar_paths_answer(kw, swapped):
     _close(a, b, 1e-7)
     assert _events(a) == _events(b)
     assert (_out_of_key_order(a) > 0) == (swapped > 0)
+    _same_final_bonds(a, b)
     for key in ("detachments", "attachments", "states", "initial_bonds", "final_bonds"):
         assert a.summary[key] == b.summary[key], key
     # to rounding: the scalar path's matrix pattern also holds the pairs within 1.02 R, so
@@ -105,6 +115,7 @@ def test_a_network_logs_its_events_in_the_files_bond_order(tmp_path):
     _close(a, b, 1e-7)
     assert _events(a) == _events(b)
     assert _out_of_key_order(a) > 10           # (measured: 25 of 185 rows)
+    _same_final_bonds(a, b)
 
 
 def test_a_lane_handed_to_the_scalar_path_keeps_the_scalar_bond_order(monkeypatch):
@@ -129,6 +140,7 @@ def test_a_lane_handed_to_the_scalar_path_keeps_the_scalar_bond_order(monkeypatc
     assert _events(a) == _events(b)
     assert np.count_nonzero(np.asarray(a.events["state"]) >= handed[0]) > 100   # (measured: 713 rows)
     assert _out_of_key_order(a, since=handed[0]) > 0                              # (measured: 85)
+    _same_final_bonds(a, b)
 
 
 def test_a_runaway_in_the_batch_ends_at_the_scalar_paths_load():

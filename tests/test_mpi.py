@@ -422,8 +422,7 @@ def test_every_collective_decision_at_once_on_strips(tmp_path):
     pytest.importorskip("pyvista")
     from ncdtruss.io.series import Series
 
-    # (serially on the SNES path, which checkpoints take anyway: the last state's bonds are
-    # compared in its order; the batch engine writes a state's bonds in pair-key order)
+    # (serially on the SNES path: a run that checkpoints takes it anyway)
     sets = ["scheme.name=event", "solver.engine=snes", "specimen.ny=12", "output.flush_seconds=0.01"]
     args = ["--write", "vtu,xdmf", "--topology-changes", "--checkpoint-every", "5"]
     _run(tmp_path / "serial", sets, args=args)

@@ -24,8 +24,8 @@ class LaneBook:
         u = lane_energy(self.d, self.pairs.d0, self.solve_idx, self.c0)
         row = make_row(self.run, st, branch, increment, rnd, elastic, force, sigma, u,
                        self.solver.n_rattlers, self.nbonds)
-        if self.run.observers:  # observers read the state's bonds
-            st.bonds = self.pairs.bonds()
+        if self.run.observers:  # observers read the state's bonds (in the scalar path's order)
+            st.bonds = self.pairs.scalar_bonds()
         append_row(self.run, st, row)
 
     def update(self) -> bool:
@@ -120,7 +120,7 @@ class LaneBook:
     def finish(self, outcome, reason):
         st = self.st
         st.outcome, st.reason = outcome, reason
-        st.bonds = self.pairs.bonds()
+        st.bonds = self.pairs.scalar_bonds()          # (the final bonds as the scalar path has them)
         self.done = True
         self.solver.destroy()
 
