@@ -269,15 +269,20 @@ class Pattern:
         if self._nodes is None:
             return self.assemble(w, extra_values, diag_shift)
         nd = self._nodes
+        idx = nd["bond_nodes"].reshape(-1)
+        # the node entries' sums of the three components first, then the value array: the
+        # bonds' signed products (and bincount's copy of the node indices) are gone before
+        # it is made (at 300^2 the assembly's peak is 107 B per particle lower; the same
+        # numbers, written in the same order)
+        sums = [np.bincount(idx, weights=np.multiply.outer(k[:, c], BLOCK_SIGN).reshape(-1), minlength=nd["count"])
+                for c in range(3)]
         data = np.zeros(self.nnz)
         if len(self._lslots):
             data[self._lslots] = np.bincount(self.slot, weights=w, minlength=len(self._lslots))
-        idx = nd["bond_nodes"].reshape(-1)
         s, step = nd["full_slot"], nd["full_step"]
         nf = len(s)
         for c, (rest_slot, rest_node) in enumerate(nd["rest"]):
-            sums = np.bincount(idx, weights=np.multiply.outer(k[:, c], BLOCK_SIGN).reshape(-1), minlength=nd["count"])
-            full = sums[:nf]
+            full = sums[c][:nf]
             if c == 0:
                 data[s] = full
             elif c == 1:
@@ -285,7 +290,8 @@ class Pattern:
                 data[s + step] = full
             else:
                 data[s + step + 1] = full
-            data[rest_slot] = sums[rest_node]
+            data[rest_slot] = sums[c][rest_node]
+            sums[c] = full = None
         return self._finish(data, extra_values, diag_shift)
 
     def values(self, ke: np.ndarray, extra_values=None, diag_shift=0.0) -> np.ndarray:
@@ -447,6 +453,25 @@ class _NodeGraph:
         return dg
 
 
+# compress_into copies this many entries at a time
+COMPRESS_CHUNK = 1 << 18
+
+
+def compress_into(out, src, keep):
+    """``out[:] = src[keep]`` by chunks of :data:`COMPRESS_CHUNK` entries, ``keep(a, b)``
+    the mask of ``src[a:b]``: no mask, index array or copy of ``src``'s size (``np.compress``
+    of the whole makes ~2 of them: 550 B per particle at the Jacobian's peak at 300^2)."""
+    o = 0
+    for a in range(0, len(src), COMPRESS_CHUNK):
+        b = min(a + COMPRESS_CHUNK, len(src))
+        k = keep(a, b)
+        m = int(np.count_nonzero(k))
+        np.compress(k, src[a:b], out=out[o:o + m])
+        o += m
+    if o != len(out):
+        raise ValueError(f"compress_into: {o} entries kept for an output of {len(out)}")
+
+
 class _SplitRows:
     """An MPIAIJ matrix on this object's own arrays (``MatCreateMPIAIJWithSplitArrays``:
     PETSc uses them, no copy): local CSR rows with global columns cut into the diagonal
@@ -481,9 +506,9 @@ class _SplitRows:
         self._keep = parts        # (PETSc reads these arrays; the off-diagonal columns it compacts in place)
 
     def set_values(self, data):
-        head = data[: self.end]
-        np.compress(self.code == 0, head, out=self._da)
-        np.compress(self.code == 1, head, out=self._oa)
+        code = self.code
+        compress_into(self._da, data[: self.end], lambda a, b: code[a:b] == 0)
+        compress_into(self._oa, data[: self.end], lambda a, b: code[a:b] == 1)
         self.mat.assemble()
 
 
@@ -623,10 +648,13 @@ class BorderedMatrix:
             return self._aij.set_values(data)
         A, b, c, d = self._blocks
         if self._adata is not None:
-            keep = np.ones(self.end, bool)
-            keep[self._bpos] = False
-            np.compress(keep, data[: self.end], out=self._adata)
-            del keep
+            bpos = self._bpos
+
+            def keep(a, b):                  # (the rows' entries but their period column's)
+                k = np.ones(b - a, bool)
+                k[bpos[np.searchsorted(bpos, a):np.searchsorted(bpos, b)] - a] = False
+                return k
+            compress_into(self._adata, data[: self.end], keep)
             A.stateIncrease()
         else:
             self._asplit.set_values(data)

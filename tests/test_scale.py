@@ -223,7 +223,26 @@ def test_a_pc_chosen_on_the_command_line_gets_an_aij_matrix(option):
         opts.delValue(option)
 
 
-def test_the_field_split_gets_the_particle_block_itself():
+@pytest.mark.parametrize("chunk", [1, 3, 64, 1 << 18])
+def test_compress_into_is_numpys_compress_by_chunks(chunk, monkeypatch):
+    """The matrices' values are written from the Jacobian's CSR values by chunks (no
+    temporaries of the whole's size): the same entries as np.compress of the whole, at
+    every chunk size (chunk edges inside and between the runs kept)."""
+    import ncdtruss.assembly as assembly
+
+    monkeypatch.setattr(assembly, "COMPRESS_CHUNK", chunk)
+    rng = np.random.default_rng(chunk)
+    src = rng.standard_normal(1000)
+    mask = rng.random(1000) < 0.9
+    mask[:5] = mask[-5:] = False
+    out = np.full(int(mask.sum()), np.nan)
+    assembly.compress_into(out, src, lambda a, b: mask[a:b])
+    assert np.array_equal(out, src[mask])
+    with pytest.raises(ValueError, match="entries kept"):
+        assembly.compress_into(np.zeros(len(out) + 1), src, lambda a, b: mask[a:b])
+
+
+def test_the_field_split_gets_the_particle_block_itself(monkeypatch):
     """Under GAMG with the period free the Jacobian is a nest [[A, b], [c, d]]
     (assembly.BorderedMatrix): the field split's GAMG gets the block A itself, not a copy,
     and the nest's values are the AIJ Jacobian's (its product with a vector the same to
@@ -249,6 +268,15 @@ def test_the_field_split_gets_the_particle_block_itself():
         lu.A.mat.mult(X, Y)
         solver.A.mat.mult(X, Z)
         assert np.allclose(Z.getArray(), Y.getArray(), rtol=1e-13, atol=1e-13 * np.abs(Y.getArray()).max())
+        # the block A's values: the Jacobian's rows but their period column, by chunks of any size
+        keep = np.ones(solver.A.end, bool)
+        keep[solver.A._bpos] = False
+        a_values = solver.A._blocks[0].getValuesCSR()[2].copy()
+        assert np.array_equal(a_values, data[: solver.A.end][keep])
+        import ncdtruss.assembly as assembly
+        monkeypatch.setattr(assembly, "COMPRESS_CHUNK", 7)
+        solver.A.set_values(data)
+        assert np.array_equal(solver.A._blocks[0].getValuesCSR()[2], a_values)
         solver.A.to_aij()
         solver.A.set_values(data)
         assert solver.A.mat.getType() == "seqaij"
