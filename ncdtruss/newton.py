@@ -461,7 +461,9 @@ class NewtonSolver(KspSetup):
 
     def linear_solve(self, data, rhs, newton_ksp=False):
         """Solve A(data) dq = rhs with this topology's matrix (CSR values ``data`` of this
-        process's rows); ``rhs`` and the result are full vectors; None on failure.
+        process's rows, or a function that makes them: then they are not held while the
+        KSP sets up, 8 B per matrix entry off the moduli's peak, and made again for the
+        fallback); ``rhs`` and the result are full vectors; None on failure.
 
         The KSP has the prefix ``ncd_descent_`` and the same solver kind as Newton's (MUMPS
         if that fails); ``newton_ksp``: Newton's own KSP instead (its options and, under
@@ -473,7 +475,8 @@ class NewtonSolver(KspSetup):
             ksp.setOperators(self.A.mat)
             ksp.getPC().setReusePreconditioner(False)
         self._factored = False        # the matrix no longer holds Newton's Jacobian
-        self.A.set_values(data)
+        values = data if callable(data) else (lambda: data)
+        self.A.set_values(values())
         ksp.setOperators(self.A.mat)
         self._set(self._bv, rhs, rows=True)
         for attempt in range(2):
@@ -486,7 +489,7 @@ class NewtonSolver(KspSetup):
             failed = self.problem.any_true(failed)     # (every process takes the same branch)
             if failed and attempt == 0 and ksp.getType() != "preonly":
                 self._fall_back(ksp)
-                self.A.set_values(data)              # (a nest made AIJ has no values yet)
+                self.A.set_values(values())          # (a nest made AIJ has no values yet)
                 ksp.setOperators(self.A.mat)
                 continue
             break
