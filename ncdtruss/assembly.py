@@ -13,7 +13,9 @@ particle kept). The matrix:
   (:class:`_SplitRows`, ``MatCreateMPIAIJWithSplitArrays``), written in place too;
 * under GAMG with the period free a MATNEST of the particle block and the period's row
   and column (:class:`BorderedMatrix`), so that the field split's GAMG works on the
-  block itself, not on a copy.
+  block itself, not on a copy; on one process the pattern then writes the values in the
+  nest's own layout (:meth:`Pattern.relayout`: block A's first) and Newton's Jacobian is
+  assembled into the matrix's array itself.
 
 Fixed DOFs are eliminated (mapped to −1) and dropped from the pattern; every unknown
 has a diagonal entry so that PETSc's LU never meets a structurally missing pivot.
@@ -39,7 +41,33 @@ def index_dtype(bound: int):
     return np.int32 if bound < 2 ** 31 - 1 else np.int64
 
 
-class Pattern:
+class _Relayout:
+    """Mixin of :class:`Pattern`: its values written in a matrix's own order."""
+
+    def relayout(self, perm):
+        """Write the values in another order from now on: CSR slot t goes to ``perm[t]``
+        (a permutation; a matrix's own layout, :class:`BorderedMatrix`). The slots of the
+        maps are renumbered once; the sums and their order are the same. A particle block's
+        2 × 2 slots must stay two pairs of neighbours (s, s + 1), (s', s' + 1)."""
+        if self._nodes is not None:
+            nd = self._nodes
+            s = nd["full_slot"].astype(np.int64)
+            step = nd["full_step"].astype(np.int64)
+            ps, pn = perm[s], perm[s + step]
+            if not (np.array_equal(perm[s + 1], ps + 1) and np.array_equal(perm[s + step + 1], pn + 1)):
+                raise ValueError("relayout: a particle block's slots are not kept in pairs")
+            nd["full_slot"] = ps.astype(nd["full_slot"].dtype)
+            nd["full_step"] = (pn - ps).astype(nd["full_step"].dtype)
+            nd["rest"] = [(perm[slot].astype(slot.dtype), node) for slot, node in nd["rest"]]
+            self._lslots = perm[self._lslots]
+        else:
+            self.slot = perm[self.slot].astype(self.slot.dtype)
+        self.diag_slot = perm[self.diag_slot].astype(np.int64)
+        self.extra_slot = perm[self.extra_slot].astype(np.int64)
+        self._extra_slots = None
+
+
+class Pattern(_Relayout):
     """CSR pattern of one topology and the scatter map of its element entries.
 
     edof  : (b, 5) int64 element DOFs (x_I, y_I, x_J, y_J, L), −1 where fixed
@@ -261,13 +289,19 @@ class Pattern:
         self.valid = self.edof = None
         self._graph = None
 
-    def assemble_components(self, k, take, coef, extra_values=None, diag_shift=0.0) -> np.ndarray:
+    def assemble_components(self, k, take, coef, extra_values=None, diag_shift=0.0, out=None) -> np.ndarray:
         """CSR values from the stiffness components ``k`` (b, 3) of the bonds and a
-        :meth:`component_map`: the same numbers as :meth:`values` of their tangents."""
+        :meth:`component_map`: the same numbers as :meth:`values` of their tangents.
+        ``out``: the array to write them into (a matrix's own values: no array of the
+        values is made beside it), returned."""
         w = k.reshape(-1).take(take)
         w *= coef
         if self._nodes is None:
-            return self.assemble(w, extra_values, diag_shift)
+            data = self.assemble(w, extra_values, diag_shift)
+            if out is None:
+                return data
+            out[:] = data
+            return out
         nd = self._nodes
         idx = nd["bond_nodes"].reshape(-1)
         # the node entries' sums of the three components first, then the value array: the
@@ -276,7 +310,11 @@ class Pattern:
         # numbers, written in the same order)
         sums = [np.bincount(idx, weights=np.multiply.outer(k[:, c], BLOCK_SIGN).reshape(-1), minlength=nd["count"])
                 for c in range(3)]
-        data = np.zeros(self.nnz)
+        if out is None:
+            data = np.zeros(self.nnz)
+        else:
+            data = out
+            data.fill(0.0)
         if len(self._lslots):
             data[self._lslots] = np.bincount(self.slot, weights=w, minlength=len(self._lslots))
         s, step = nd["full_slot"], nd["full_step"]
@@ -460,7 +498,8 @@ COMPRESS_CHUNK = 1 << 18
 def compress_into(out, src, keep):
     """``out[:] = src[keep]`` by chunks of :data:`COMPRESS_CHUNK` entries, ``keep(a, b)``
     the mask of ``src[a:b]``: no mask, index array or copy of ``src``'s size (``np.compress``
-    of the whole makes ~2 of them: 550 B per particle at the Jacobian's peak at 300^2)."""
+    of the whole makes ~2 of them: 550 B per particle at the Jacobian's peak at 300^2).
+    (Under MPI; one process's nest is assembled in its own layout instead.)"""
     o = 0
     for a in range(0, len(src), COMPRESS_CHUNK):
         b = min(a + COMPRESS_CHUNK, len(src))
@@ -619,12 +658,22 @@ class BorderedMatrix:
             self._asplit = _SplitRows(indptr[: mu + 1], cols, lo, lo + mu, (u, u), comm, drop=ldof)
             A = self._asplit.mat
             self._acols = None
+            self._buf = None
+            border_pos = (on_l, self._cpos, self._dpos)
         else:
-            self._adata = np.zeros(len(self._acols))
+            # one process: the Jacobian's values in the nest's own layout, A's (PETSc's array
+            # of block A itself) first, then b's, c's and d's; the pattern writes them there
+            # (relayout), so a Jacobian is assembled into the matrix with no value array beside
+            self._buf = np.zeros(int(indptr[-1]))
+            self._adata = self._buf[: len(self._acols)]
             A = PETSc.Mat().createAIJWithArrays((u, u), csr=(self._aptr, self._acols, self._adata), comm=comm)
+            perm = self._layout()
+            border_pos = (perm[on_l], perm[self._cpos], perm[self._dpos])
+            pattern.relayout(perm)
+            del perm
         # the border's blocks: (CSR row pointers, columns, where their values are in the rows)
-        self._border = ((self._bptr, np.zeros(len(on_l), it), on_l), (self._cptr, self._ccols, self._cpos),
-                        (self._dptr, np.zeros(nl, it), self._dpos))
+        self._border = ((self._bptr, np.zeros(len(on_l), it), border_pos[0]), (self._cptr, self._ccols, border_pos[1]),
+                        (self._dptr, np.zeros(nl, it), border_pos[2]))
         b, c, d = (PETSc.Mat().createAIJ(sz, csr=(ptr, cols), comm=comm)
                    for sz, (ptr, cols, _) in zip(((u, l), (l, u), (l, l)), self._border))
         self._blocks = [A, b, c, d]
@@ -638,23 +687,43 @@ class BorderedMatrix:
     def mat(self):
         return self._aij.mat if self._aij is not None else self._nest
 
+    def _layout(self) -> np.ndarray:
+        """Where each CSR slot of the Jacobian's rows goes in the nest's layout (one
+        process): A's entries in their order, then the period's column (b), then L's row."""
+        nnz, end, on_l = len(self._buf), self.end, self._bpos
+        na = end - len(on_l)
+        it = index_dtype(nnz + 1)
+        perm = np.empty(nnz, it)
+        in_a = np.ones(end, bool)
+        in_a[on_l] = False
+        perm[:end][in_a] = np.arange(na, dtype=it)
+        perm[on_l] = na + np.arange(len(on_l), dtype=it)
+        perm[end:] = na + len(on_l) + np.arange(nnz - end, dtype=it)
+        return perm
+
+    def value_buffer(self):
+        """The array a Jacobian can be assembled into in place (the matrix's own values, in
+        the nest's layout), or None (under MPI, or after :meth:`to_aij`)."""
+        return self._buf if self._aij is None else None
+
+    def standard_values(self, data):
+        """Values in the nest's layout (one process) as CSR values of the Jacobian's rows."""
+        return data if self._buf is None else data[self._layout()]
+
     def split_is(self):
         """The nest's index sets of the particle unknowns and of L (this process's rows)."""
         rows, _ = self._nest.getNestISs()
         return rows[0], rows[1]
 
     def set_values(self, data: np.ndarray) -> None:
+        """Set the values (one process: in the nest's layout, as the problem's pattern
+        writes them; under MPI the CSR values of this process's rows)."""
         if self._aij is not None:
-            return self._aij.set_values(data)
+            return self._aij.set_values(self.standard_values(data))
         A, b, c, d = self._blocks
-        if self._adata is not None:
-            bpos = self._bpos
-
-            def keep(a, b):                  # (the rows' entries but their period column's)
-                k = np.ones(b - a, bool)
-                k[bpos[np.searchsorted(bpos, a):np.searchsorted(bpos, b)] - a] = False
-                return k
-            compress_into(self._adata, data[: self.end], keep)
+        if self._buf is not None:
+            if data is not self._buf:        # (else assembled in place)
+                self._buf[:] = data
             A.stateIncrease()
         else:
             self._asplit.set_values(data)

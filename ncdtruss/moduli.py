@@ -54,7 +54,8 @@ def initial_moduli(specimen, bonds, c0=1.0, topology=None, **solver):
         rhs = np.zeros(problem.ndof)
         rhs[problem.top_ydof] = period / problem.ntop
         # under GAMG Newton's KSP: its hierarchy is then the first Newton solve's
-        dq = newton.linear_solve(lambda: problem.jacobian_values(q, 0.0), rhs, newton_ksp=newton.kind == "gamg")
+        dq = newton.linear_solve(lambda: problem.jacobian_values(q, 0.0, out=newton.value_buffer()), rhs,
+                                 newton_ksp=newton.kind == "gamg")
         if dq is None:
             return math.nan, math.nan
         top_dy = dq[problem.top_ydof].mean()

@@ -381,11 +381,17 @@ class NewtonSolver(KspSetup):
 
     def keep_jacobian(self, x, period, sigma):
         """Assemble the Jacobian at positions x, period and load σ as the one Newton keeps."""
-        self.A.set_values(self.problem.jacobian_rows(x, period, sigma))
+        self.A.set_values(self.problem.jacobian_rows(x, period, sigma, out=self.value_buffer()))
         self._factored = True
         # (x is the callers' own array: the problem makes a new one per call, a restart
         # passes the checkpoint's; not copied, 16 MB at 10^6 particles)
         self._kept = (x, float(period), float(sigma))
+
+    def value_buffer(self):
+        """The matrix's own value array a Jacobian may be assembled into in place (the
+        nest on one process), or None."""
+        get = getattr(self.A, "value_buffer", None)
+        return get() if get is not None else None
 
     def checkpoint_jacobian(self):
         """(x, period, σ) where the Jacobian Newton keeps into the next increment was

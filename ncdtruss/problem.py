@@ -365,11 +365,13 @@ class TrussProblem(FullVectors, BondRows):
         x, period = self.unpack(q)
         return self._tangents(x, period, sigma, frozen_load)
 
-    def jacobian_rows(self, x, period, sigma, frozen_load=False, diag_shift=0.0) -> np.ndarray:
-        """CSR values (``pattern``) of the Jacobian's rows [lo, hi).
+    def jacobian_rows(self, x, period, sigma, frozen_load=False, diag_shift=0.0, out=None) -> np.ndarray:
+        """CSR values (``pattern``) of the Jacobian's rows [lo, hi) (in the layout the
+        pattern writes: under GAMG on one process the nest's, ``assembly.BorderedMatrix``).
 
         frozen_load : leave out the load coupling dR/dL = −σ/n_top (F = σL held fixed)
         diag_shift  : added to every diagonal entry
+        out         : the array to assemble into (the matrix's own values), returned
         """
         with event("kernels"):   # each bond's three stiffness components, not its (5, 5) tangent
             d, n, f = self._local_bond_state(x, period)
@@ -381,7 +383,7 @@ class TrussProblem(FullVectors, BondRows):
                 k = kp
         with event("assembly"):
             return self.pattern.assemble_components(k, self._take, self._coef, self._extra(sigma, frozen_load),
-                                                    diag_shift)
+                                                    diag_shift, out)
 
     # -- full vectors (the same on every process) ----------------------------------------
     def residual(self, q, sigma) -> np.ndarray:
@@ -390,10 +392,10 @@ class TrussProblem(FullVectors, BondRows):
         r = self.residual_rows(x, period, sigma)
         return r if self.partition is None else self.partition.allgather(r)
 
-    def jacobian_values(self, q, sigma, frozen_load=False, diag_shift=0.0) -> np.ndarray:
+    def jacobian_values(self, q, sigma, frozen_load=False, diag_shift=0.0, out=None) -> np.ndarray:
         """CSR values of this process's rows of the Jacobian at q (see :meth:`jacobian_rows`)."""
         x, period = self.unpack(q)
-        return self.jacobian_rows(x, period, sigma, frozen_load, diag_shift)
+        return self.jacobian_rows(x, period, sigma, frozen_load, diag_shift, out)
 
     def diag_mean(self, data) -> float:
         """Mean |diagonal| of the matrix with CSR values ``data`` (over every process)."""

@@ -314,14 +314,19 @@ class StripProblem(_StripSums, BondRows):
             k = kp
         return k
 
-    def jacobian_rows(self, x, period, sigma, frozen_load=False, diag_shift=0.0) -> np.ndarray:
+    def jacobian_rows(self, x, period, sigma, frozen_load=False, diag_shift=0.0, out=None) -> np.ndarray:
+        """CSR values of this process's rows (the owner of L: L's row last); ``out``: the
+        array to assemble into, returned."""
         with event("kernels"):
             k = self._components(x, period)
         with event("assembly"):
             extra = None
             if len(self._main.extra_slot):
                 extra = np.full(len(self._main.extra_slot), 0.0 if frozen_load else -sigma / self.ntop)
-            data = self._main.assemble_components(k, self._take, self._coef, extra, diag_shift)
+            nm = self._main.nnz
+            nl = len(self._lunion) if self.dm.ldof >= 0 and self.owns_l else 0
+            data = out if out is not None else np.empty(nm + nl)    # (L's row written after the rows: no copy)
+            self._main.assemble_components(k, self._take, self._coef, extra, diag_shift, out=data[:nm])
             if self.dm.ldof < 0:
                 return data
             mine = self._lrow.assemble_components(k[self._lseam], self._ltake, self._lcoef) if self._lrow \
@@ -329,13 +334,14 @@ class StripProblem(_StripSums, BondRows):
             parts = self.view.gatherv_to_last(mine, self._lcounts if self.owns_l else None)
             if not self.owns_l:
                 return data
-            lrow = np.bincount(self._lslots, weights=parts, minlength=len(self._lunion))
+            lrow = data[nm:]
+            lrow[:] = np.bincount(self._lslots, weights=parts, minlength=len(self._lunion))
             lrow[self._ldiag] += diag_shift
-            return np.concatenate([data, lrow])
+            return data
 
-    def jacobian_values(self, q, sigma, frozen_load=False, diag_shift=0.0):
+    def jacobian_values(self, q, sigma, frozen_load=False, diag_shift=0.0, out=None):
         x, period = self.unpack(q)
-        return self.jacobian_rows(x, period, sigma, frozen_load, diag_shift)
+        return self.jacobian_rows(x, period, sigma, frozen_load, diag_shift, out)
 
     def residual(self, q, sigma) -> np.ndarray:
         """R(q) on the owned rows (q a needed vector)."""

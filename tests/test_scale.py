@@ -225,9 +225,9 @@ def test_a_pc_chosen_on_the_command_line_gets_an_aij_matrix(option):
 
 @pytest.mark.parametrize("chunk", [1, 3, 64, 1 << 18])
 def test_compress_into_is_numpys_compress_by_chunks(chunk, monkeypatch):
-    """The matrices' values are written from the Jacobian's CSR values by chunks (no
-    temporaries of the whole's size): the same entries as np.compress of the whole, at
-    every chunk size (chunk edges inside and between the runs kept)."""
+    """Under MPI a process's matrix blocks take their values from its rows' CSR values by
+    chunks (no temporaries of the whole's size): the same entries as np.compress of the
+    whole, at every chunk size (chunk edges inside and between the runs kept)."""
     import ncdtruss.assembly as assembly
 
     monkeypatch.setattr(assembly, "COMPRESS_CHUNK", chunk)
@@ -242,7 +242,7 @@ def test_compress_into_is_numpys_compress_by_chunks(chunk, monkeypatch):
         assembly.compress_into(np.zeros(len(out) + 1), src, lambda a, b: mask[a:b])
 
 
-def test_the_field_split_gets_the_particle_block_itself(monkeypatch):
+def test_the_field_split_gets_the_particle_block_itself():
     """Under GAMG with the period free the Jacobian is a nest [[A, b], [c, d]]
     (assembly.BorderedMatrix): the field split's GAMG gets the block A itself, not a copy,
     and the nest's values are the AIJ Jacobian's (its product with a vector the same to
@@ -259,8 +259,8 @@ def test_the_field_split_gets_the_particle_block_itself(monkeypatch):
         ku, kl = solver._snes.getKSP().getPC().getFieldSplitSubKSP()
         A, _ = ku.getOperators()
         assert A.handle == solver.A._blocks[0].handle and A.getSize() == (problem.nfree, problem.nfree)
-        data = problem.jacobian_values(q, -0.005)
-        lu.A.set_values(data)
+        data = problem.jacobian_values(q, -0.005)         # (in the nest's layout: A's values first)
+        lu.A.set_values(solver.A.standard_values(data))
         solver.A.set_values(data)
         x = np.random.default_rng(2).standard_normal(problem.ndof)
         X, Y, Z = lu.A.mat.createVecRight(), lu.A.mat.createVecLeft(), lu.A.mat.createVecLeft()
@@ -268,15 +268,20 @@ def test_the_field_split_gets_the_particle_block_itself(monkeypatch):
         lu.A.mat.mult(X, Y)
         solver.A.mat.mult(X, Z)
         assert np.allclose(Z.getArray(), Y.getArray(), rtol=1e-13, atol=1e-13 * np.abs(Y.getArray()).max())
-        # the block A's values: the Jacobian's rows but their period column, by chunks of any size
+        # the block A's values: the Jacobian's rows but their period column; assembled in
+        # place into the nest's own array, the same, and that array is PETSc's
         keep = np.ones(solver.A.end, bool)
         keep[solver.A._bpos] = False
         a_values = solver.A._blocks[0].getValuesCSR()[2].copy()
-        assert np.array_equal(a_values, data[: solver.A.end][keep])
-        import ncdtruss.assembly as assembly
-        monkeypatch.setattr(assembly, "COMPRESS_CHUNK", 7)
-        solver.A.set_values(data)
+        assert np.array_equal(a_values, lu.A.mat.getValuesCSR()[2][: solver.A.end][keep])
+        buf = solver.A.value_buffer()
+        buf[:] = np.nan
+        solver.A.set_values(problem.jacobian_values(q, -0.005, out=buf))
         assert np.array_equal(solver.A._blocks[0].getValuesCSR()[2], a_values)
+        assert np.array_equal(buf, data)
+        buf[0] += 1.0
+        assert solver.A._blocks[0].getValuesCSR()[2][0] == a_values[0] + 1.0
+        solver.A.set_values(data)
         solver.A.to_aij()
         solver.A.set_values(data)
         assert solver.A.mat.getType() == "seqaij"
