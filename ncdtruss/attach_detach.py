@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .bonds import Bonds, pair_keys, pairs_within
-from .element import energy, geometry
+from .bonds import Bonds, bond_lengths, pair_keys, pairs_within
+from .element import energy
 
 
 
@@ -50,19 +50,22 @@ def update(x, period, bonds: Bonds, active_bonds, radius, detach_strain, c0=1.0,
     """
     n = len(x)
     blocked = np.zeros(0, np.int64) if blocked is None else blocked
-    _, d, _ = geometry(x, period, bonds.i, bonds.j, bonds.shift)
-    strain = (d - bonds.d0) / bonds.d0
-    detach = active_bonds & (strain > detach_strain)
-    detached = bonds.take(detach)
-    e_det = float(energy(d[detach], bonds.d0[detach], c0).sum())
-
-    old_keys = bonds.keys(n)
+    # the pairs within R first: the search's transients are not beside the bonds' arrays
     if candidates is not None:
         ci, cj, cs, cd = candidates.pairs_within(x, period)
     else:
         ci, cj, cs, cd = pairs_within(x, period, radius)
+    d = bond_lengths(x, period, bonds.i, bonds.j, bonds.shift)
+    strain = (d - bonds.d0) / bonds.d0
+    detach = active_bonds & (strain > detach_strain)
+    del strain
+    detached = bonds.take(detach)
+    e_det = float(energy(d[detach], bonds.d0[detach], c0).sum())
+
+    old_keys = np.sort(bonds.keys(n))
     cand_keys = pair_keys(ci, cj, cs, n)
-    new = ~np.isin(cand_keys, old_keys)
+    new = ~_sorted_isin(cand_keys, old_keys)
+    del old_keys
     if reattach == "after_leaving" and len(blocked):
         blocked = blocked[np.isin(blocked, cand_keys)]      # pairs seen outside R leave the list
         new &= ~np.isin(cand_keys, blocked)
@@ -72,9 +75,21 @@ def update(x, period, bonds: Bonds, active_bonds, radius, detach_strain, c0=1.0,
         blocked = np.union1d(blocked, detached.keys(n))
 
     keep = ~detach
+    inactive = ~active_bonds[keep]
+    if not (len(detached) or len(attached) or inactive.any()):
+        return Update(bonds, detached, d[detach], e_det, attached, blocked, keep)   # (no copy of the same bonds)
     kept = bonds.take(keep)
     # rattler bonds follow their particles without strain
-    inactive = ~active_bonds[keep]
     if inactive.any():
         kept.d0[inactive] = d[keep][inactive]
     return Update(kept.concat(attached), detached, d[detach], e_det, attached, blocked, keep)
+
+
+def _sorted_isin(keys, sorted_keys) -> np.ndarray:
+    """np.isin(keys, sorted_keys) for a sorted ``sorted_keys``, by binary search: no sort
+    of both together (~260 B per particle at the update's peak at 300^2)."""
+    if not len(sorted_keys):
+        return np.zeros(len(keys), bool)
+    at = np.searchsorted(sorted_keys, keys)
+    np.minimum(at, len(sorted_keys) - 1, out=at)
+    return sorted_keys[at] == keys

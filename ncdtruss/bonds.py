@@ -100,6 +100,22 @@ def bond_vectors(x: np.ndarray, period: float, i, j, shift) -> np.ndarray:
     return r
 
 
+# bond_lengths works through this many pairs at a time
+LENGTH_CHUNK = 1 << 16
+
+
+def bond_lengths(x: np.ndarray, period: float, i, j, shift) -> np.ndarray:
+    """|r| of :func:`bond_vectors`, the same numbers, by chunks of :data:`LENGTH_CHUNK`
+    pairs: the vectors and gathers are never made for all pairs at once (at 300^2 the
+    attach–detach update's peak is ~350 B per particle lower)."""
+    d = np.empty(len(i))
+    for a in range(0, len(i), LENGTH_CHUNK):
+        b = min(a + LENGTH_CHUNK, len(i))
+        r = bond_vectors(x, period, i[a:b], j[a:b], shift[a:b])
+        np.hypot(r[:, 0], r[:, 1], out=d[a:b])
+    return d
+
+
 def pairs_within(x: np.ndarray, period: float, radius: float):
     """All pairs (i < j, shift) whose nearest image is within ``radius``.
 
@@ -113,20 +129,29 @@ def pairs_within(x: np.ndarray, period: float, radius: float):
     a, b = (_cell_list if n <= CELL_LIST_MAX else _tree)(x, period, radius)
     if len(a) == 0:
         return e, e, e, np.zeros(0)
-    i, j = np.minimum(a, b).astype(np.int64), np.maximum(a, b).astype(np.int64)
-    dx = x[j, 0] - x[i, 0]
-    shift = -np.rint(dx / period).astype(np.int64)
-    r = bond_vectors(x, period, i, j, shift)
-    d = np.hypot(r[:, 0], r[:, 1])
+    i, j = np.minimum(a, b).astype(np.int64, copy=False), np.maximum(a, b).astype(np.int64, copy=False)
+    del a, b
+    shift, d = np.empty(len(i), np.int64), np.empty(len(i))
+    for c0 in range(0, len(i), LENGTH_CHUNK):      # (by chunks: no vectors of every candidate at once)
+        c1 = min(c0 + LENGTH_CHUNK, len(i))
+        ic, jc = i[c0:c1], j[c0:c1]
+        shift[c0:c1] = -np.rint((x[jc, 0] - x[ic, 0]) / period)
+        r = bond_vectors(x, period, ic, jc, shift[c0:c1])
+        np.hypot(r[:, 0], r[:, 1], out=d[c0:c1])
     keep = d <= radius
     i, j, shift, d = i[keep], j[keep], shift[keep], d[keep]
     if len(i) == 0:
         return e, e, e, np.zeros(0)
     key = pair_keys(i, j, shift, n)
     order = np.argsort(key, kind="stable")
-    first = np.r_[True, key[order][1:] != key[order][:-1]]   # (a pair seen twice: a narrow strip)
+    key = key[order]
+    first = np.r_[True, key[1:] != key[:-1]]   # (a pair seen twice: a narrow strip)
+    del key
     order = order[first]
-    return i[order], j[order], shift[order], d[order]
+    i = i[order]            # (one gathered at a time, each old array freed as it goes)
+    j = j[order]
+    shift = shift[order]
+    return i, j, shift, d[order]
 
 
 def _tree(x, period, radius):
@@ -214,8 +239,7 @@ class VerletList:
         self.calls += 1
         if self.stale(x, period):
             self._build(x, period)
-        r = bond_vectors(x, period, self.i, self.j, self.s)
-        d = np.hypot(r[:, 0], r[:, 1])
+        d = bond_lengths(x, period, self.i, self.j, self.s)
         keep = d <= self.radius
         return (self.i[keep].astype(np.int64), self.j[keep].astype(np.int64), self.s[keep].astype(np.int64),
                 d[keep])

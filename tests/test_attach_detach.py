@@ -74,3 +74,27 @@ def test_periodic_image_attachment():
     assert len(up.attached) == 1
     assert up.attached.shift[0] == -1
     assert np.isclose(up.attached.d0[0], np.hypot(3.5 - 4.0 - 0.2, 0.1))
+
+
+def test_an_update_that_changes_nothing_keeps_the_bonds_and_finds_the_new_pairs_by_search(rng):
+    """Nothing detaches, attaches or follows: the update hands back the same bond set (no
+    copy). A pair that came within R is found among the bonds' keys by binary search, as
+    np.isin finds it."""
+    from ncdtruss import generate, initial_bonds, interaction_radius
+    from ncdtruss.attach_detach import _sorted_isin
+
+    sp = generate(8, 8, 0.5, seed=2)
+    R = interaction_radius(1.1, 1, 1)
+    b = initial_bonds(sp.positions, sp.period0, R)
+    active = np.ones(len(b), bool)
+    up = update(sp.positions, sp.period0, b, active, R, 0.01)
+    assert not up.changed and up.bonds is b
+    # one bond gone from the set: the update attaches it again (the same pair, d0 = d)
+    drop = 17
+    less = b.take(np.arange(len(b)) != drop)
+    up = update(sp.positions, sp.period0, less, active[1:], R, 0.01)
+    assert up.changed and len(up.attached) == 1 and up.bonds is not less
+    assert (up.attached.i[0], up.attached.j[0], up.attached.shift[0]) == (b.i[drop], b.j[drop], b.shift[drop])
+    keys = rng.integers(0, 50, 200)
+    for table in (np.unique(rng.integers(0, 50, 20)), np.zeros(0, np.int64), np.array([49])):
+        assert np.array_equal(_sorted_isin(keys, table), np.isin(keys, table))

@@ -71,3 +71,25 @@ def test_initial_bonds_and_near_pairs_come_from_one_search(seed, lam):
     i, j, s = decode_keys(near, sp.n)
     d = np.hypot(*bond_vectors(sp.positions, sp.period0, i, j, s).T)
     assert (d <= 1.02 * R).all() and len(near) >= len(b)
+
+
+@pytest.mark.parametrize("chunk", [1, 5, 1 << 16])
+def test_the_searches_give_the_same_numbers_by_chunks(chunk, monkeypatch, rng):
+    """The pair searches and the bonds' lengths work through the pairs by chunks (no
+    vectors of every pair at once): the same pairs, in the same order, and the same
+    lengths bit for bit as the vectors of all pairs at once (elementwise: geometry)."""
+    import ncdtruss.bonds as B
+    from ncdtruss.element import geometry
+
+    sp = generate(9, 7, 0.6, seed=3)
+    x = sp.positions + 0.05 * rng.standard_normal(sp.positions.shape)
+    L, R = sp.period0, interaction_radius(1.1, 1, 1)
+    whole = pairs_within(x, L, R)
+    verlet = B.VerletList(R)
+    monkeypatch.setattr(B, "LENGTH_CHUNK", chunk)
+    for got in (pairs_within(x, L, R), verlet.pairs_within(x, L)):
+        for a, b in zip(got, whole):
+            assert a.dtype == b.dtype and np.array_equal(a, b)
+    i, j, s, _ = whole
+    assert np.array_equal(B.bond_lengths(x, L, i, j, s), geometry(x, L, i, j, s)[1])
+    assert len(B.bond_lengths(x, L, i[:0], j[:0], s[:0])) == 0
