@@ -518,7 +518,9 @@ class _SplitRows:
     byte (``code``: 0 diagonal, 1 off-diagonal, 2 not in the matrix). ``set_values``
     writes a CSR value array of those rows into the two value arrays in place."""
 
-    def __init__(self, indptr, cols, c0, c1, size, comm, drop=None):
+    def __init__(self, indptr, cols, c0, c1, size, comm, drop=None, buf=None):
+        """``buf``: the array whose first entries are the two blocks' values (the diagonal
+        block's, then the rest's), written in place by its owner; else arrays of their own."""
         PETSc = get_petsc()
         it = PETSc.IntType
         indptr = np.asarray(indptr, np.int64)
@@ -530,13 +532,15 @@ class _SplitRows:
             code[cols == drop] = 2
         rows = np.repeat(np.arange(m, dtype=it), np.diff(indptr))
         parts = []
+        at = 0
         for c in (0, 1):
             on = code == c
             ptr = np.concatenate([[0], np.cumsum(np.bincount(rows[on], minlength=m))]).astype(it)
             j = cols[on].astype(it)
             if c == 0:
                 j -= it(c0)
-            parts.append((ptr, j, np.zeros(len(j))))
+            parts.append((ptr, j, np.zeros(len(j)) if buf is None else buf[at:at + len(j)]))
+            at += len(j)
         del rows
         self.code, self.end = code, end
         (_, _, self._da), (_, _, self._oa) = parts
@@ -653,18 +657,29 @@ class BorderedMatrix:
         self._ccols = np.asarray(cols[self._cpos]).astype(it)
         self._dptr = np.array([0, 1] if nl else [0], it)
         u, l = (mu, n - 1), (nl, 1)
+        self._code = None
         if self.distributed:        # A on split arrays (no copy by PETSc), written from the rows in place
             self._adata = None
-            self._asplit = _SplitRows(indptr[: mu + 1], cols, lo, lo + mu, (u, u), comm, drop=ldof)
+            # a problem whose pattern can write its values in another order (a strip's,
+            # StripProblem) has them in the split arrays' own: the diagonal block's, the
+            # rest's, the period's column, L's row (relayout), and assembles them in place
+            relayout = getattr(pattern, "relayout", None)
+            self._buf = np.zeros(int(indptr[-1])) if relayout is not None else None
+            self._asplit = _SplitRows(indptr[: mu + 1], cols, lo, lo + mu, (u, u), comm, drop=ldof, buf=self._buf)
             A = self._asplit.mat
             self._acols = None
-            self._buf = None
             border_pos = (on_l, self._cpos, self._dpos)
+            if relayout is not None:
+                self._code = self._asplit.code
+                perm = self._layout()
+                border_pos = (perm[on_l], perm[self._cpos], perm[self._dpos])
+                relayout(perm)
+                del perm
         else:
             # one process: the Jacobian's values in the nest's own layout, A's (PETSc's array
             # of block A itself) first, then b's, c's and d's; the pattern writes them there
             # (relayout), so a Jacobian is assembled into the matrix with no value array beside
-            self._buf = np.zeros(int(indptr[-1]))
+            self._buf, self._asplit = np.zeros(int(indptr[-1])), None
             self._adata = self._buf[: len(self._acols)]
             A = PETSc.Mat().createAIJWithArrays((u, u), csr=(self._aptr, self._acols, self._adata), comm=comm)
             perm = self._layout()
@@ -688,26 +703,33 @@ class BorderedMatrix:
         return self._aij.mat if self._aij is not None else self._nest
 
     def _layout(self) -> np.ndarray:
-        """Where each CSR slot of the Jacobian's rows goes in the nest's layout (one
-        process): A's entries in their order, then the period's column (b), then L's row."""
+        """Where each CSR slot of the Jacobian's rows goes in the nest's layout: A's
+        entries in their order (under MPI the diagonal block's, then the rest's), then the
+        period's column (b), then L's row."""
         nnz, end, on_l = len(self._buf), self.end, self._bpos
-        na = end - len(on_l)
         it = index_dtype(nnz + 1)
         perm = np.empty(nnz, it)
-        in_a = np.ones(end, bool)
-        in_a[on_l] = False
-        perm[:end][in_a] = np.arange(na, dtype=it)
-        perm[on_l] = na + np.arange(len(on_l), dtype=it)
-        perm[end:] = na + len(on_l) + np.arange(nnz - end, dtype=it)
+        if self._code is None:
+            in_a = np.ones(end, bool)
+            in_a[on_l] = False
+            perm[:end][in_a] = np.arange(end - len(on_l), dtype=it)
+            perm[on_l] = end - len(on_l) + np.arange(len(on_l), dtype=it)
+        else:
+            at = 0
+            for c in (0, 1, 2):
+                on = np.flatnonzero(self._code == c)
+                perm[on] = at + np.arange(len(on), dtype=it)
+                at += len(on)
+        perm[end:] = np.arange(end, nnz, dtype=it)
         return perm
 
     def value_buffer(self):
         """The array a Jacobian can be assembled into in place (the matrix's own values, in
-        the nest's layout), or None (under MPI, or after :meth:`to_aij`)."""
+        the nest's layout), or None (a pattern that cannot write it, or after :meth:`to_aij`)."""
         return self._buf if self._aij is None else None
 
     def standard_values(self, data):
-        """Values in the nest's layout (one process) as CSR values of the Jacobian's rows."""
+        """Values in the nest's layout as CSR values of the Jacobian's rows."""
         return data if self._buf is None else data[self._layout()]
 
     def split_is(self):
@@ -724,7 +746,10 @@ class BorderedMatrix:
         if self._buf is not None:
             if data is not self._buf:        # (else assembled in place)
                 self._buf[:] = data
-            A.stateIncrease()
+            if self._asplit is None:
+                A.stateIncrease()
+            else:
+                self._asplit.mat.assemble()
         else:
             self._asplit.set_values(data)
         for m, (ptr, cols, pos) in zip((b, c, d), self._border):

@@ -207,7 +207,18 @@ class StripProblem(_StripSums, BondRows):
             self._lrow, lcols = None, np.zeros(0, np.int64)
         self._gather_lrow(lcols)
         self.pattern = self._rows_pattern(main)
+        self.pattern.relayout = self._relayout
         main.cols = None          # (the pattern's global columns replace the local ones)
+
+    def _relayout(self, perm):
+        """Write the values in the matrix's order ``perm`` (a permutation of the rows' CSR
+        slots that keeps L's row last, in place: assembly.BorderedMatrix) from now on."""
+        nm = self._main.nnz
+        if not np.array_equal(perm[nm:], np.arange(nm, len(perm))):
+            raise ValueError("relayout: L's row must stay where it is")
+        self._main.relayout(perm[:nm])
+        self.pattern.diag_slot = perm[self.pattern.diag_slot].astype(np.int64)
+        self.pattern.extra_slot = perm[self.pattern.extra_slot].astype(np.int64)
 
     def _global_cols(self, cols):
         cols = np.asarray(cols, np.int64)

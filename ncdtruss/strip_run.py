@@ -654,7 +654,8 @@ def strip_moduli(run, topology=None):
         q = problem.pack(v.positions, v.period0)
         rhs = np.zeros(problem.hi - problem.lo)
         rhs[problem._lty] = v.period0 / problem.ntop
-        dq = newton.linear_solve(lambda: problem.jacobian_values(q, 0.0), rhs, newton_ksp=newton.kind == "gamg")
+        dq = newton.linear_solve(lambda: problem.jacobian_values(q, 0.0, out=newton.value_buffer()), rhs,
+                                 newton_ksp=newton.kind == "gamg")
         ok = v.allall(dq is not None)
         if not ok:
             return math.nan, math.nan
