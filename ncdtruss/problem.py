@@ -132,6 +132,15 @@ def pattern_fits(keys, dofs, active, free, dm, bonds, n) -> bool:
     return bool(np.isin(pair_keys(bonds.i[ab], bonds.j[ab], bonds.shift[ab], n), keys).all())
 
 
+def active_arrays(bonds, active):
+    """(i, j, shift, d0) of the bonds in the solve: the bond set's own arrays when every
+    bond is (no copy: ~100 B per particle less kept; nothing writes into a bond set's
+    arrays), else copies of theirs."""
+    if active.all():
+        return bonds.i, bonds.j, bonds.shift, bonds.d0
+    return bonds.i[active], bonds.j[active], bonds.shift[active], bonds.d0[active]
+
+
 class TrussProblem(FullVectors, BondRows):
     """Residual, Jacobian and energy of one bond set.
 
@@ -157,8 +166,7 @@ class TrussProblem(FullVectors, BondRows):
         self.c0 = float(c0)
         self.dm = dm = dm if dm is not None else build_dofmap(specimen, x, period, bonds, c0=c0, control=control)
         ab = dm.active_bonds
-        self.bi, self.bj = bonds.i[ab], bonds.j[ab]
-        self.bs, self.bd0 = bonds.shift[ab], bonds.d0[ab]
+        self.bi, self.bj, self.bs, self.bd0 = active_arrays(bonds, ab)
         g = dm.gdof
         self._edof = self._edof_of(self.bi, self.bj, self.bs)     # (kept while the rows are set up)
         self.top = specimen.top

@@ -24,7 +24,7 @@ from ._petsc import event
 from .assembly import _CSR, Pattern, index_dtype
 from .bonds import decode_keys, pair_keys
 from .element import element_forces, energy, geometry, stiffness_component_array
-from .problem import BondRows, newton_tolerances, residual_scatter
+from .problem import BondRows, active_arrays, newton_tolerances, residual_scatter
 
 
 class _Rows(_CSR):
@@ -97,7 +97,7 @@ class StripProblem(_StripSums, BondRows):
         self.view = self.specimen = view
         self.control, self.c0, self.dm = control, float(c0), dm
         ab = dm.active_bonds
-        self.bi, self.bj, self.bs, self.bd0 = bonds.i[ab], bonds.j[ab], bonds.shift[ab], bonds.d0[ab]
+        self.bi, self.bj, self.bs, self.bd0 = active_arrays(bonds, ab)
         # (every local bond is computed here: BondRows's arrays are these)
         self.lbi, self.lbj, self.lbs, self.lbd0 = self.bi, self.bj, self.bs, self.bd0
         self.keys = pair_keys(self.bi, self.bj, self.bs, view.n)
