@@ -64,11 +64,11 @@ class Budget:
 # 10^6 particles, benchmarks/memory.py, docs/scaling.md): GAMG on one process and summed
 # over two; MUMPS (strain control, LDL^T) on one process. More processes than two are
 # taken at the two-process sum; MUMPS under MPI at one process's times the same 1.45.
-PEAK_BYTES_PER_PARTICLE = {("gamg", 1): 3.0e3, ("gamg", 2): 4.5e3, ("mumps", 1): 6.8e3, ("mumps", 2): 9.9e3,
+PEAK_BYTES_PER_PARTICLE = {("gamg", 1): 2.9e3, ("gamg", 2): 4.4e3, ("mumps", 1): 6.8e3, ("mumps", 2): 9.9e3,
                            ("lu", 1): 6.8e3}
 # GAMG under MPI with PETSc's memory-lean Galerkin products (LEAN_PTAP): the same run's
-# peak, summed over two processes (3567 against 4534 MB at 10^6)
-LEAN_PEAK_BYTES_PER_PARTICLE = {("gamg", 2): 3.6e3}
+# peak, summed over two processes (3455 against 4420 MB at 10^6)
+LEAN_PEAK_BYTES_PER_PARTICLE = {("gamg", 2): 3.5e3}
 # the PETSc option and value of those products: MatPtAP "allatonce" keeps no intermediate
 # products for the numeric phase (the default MPI algorithm keeps P^T A P's pieces), and
 # recomputes more per GAMG set-up (docs/scaling.md, memory: its cost in time)

@@ -201,13 +201,13 @@ def test_dense_slips_are_announced_with_an_estimate(tmp_path):
 def test_a_run_too_large_for_the_memory_is_announced_before_it_starts(tmp_path, capsys, monkeypatch):
     """A run whose estimated peak (budget.estimate_peak_memory, the constants measured at
     10^6) exceeds what the machine has available is told so before the specimen is made;
-    it still runs. 10^7 particles on two processes under GAMG: ~45 GB, against 24 GB."""
+    it still runs. 10^7 particles on two processes under GAMG: ~44 GB, against 24 GB."""
     import ncdtruss.budget as budget
 
-    assert budget.estimate_peak_memory("gamg", 10 ** 7, 2) == pytest.approx(45e9)
+    assert budget.estimate_peak_memory("gamg", 10 ** 7, 2) == pytest.approx(44e9)
     assert budget.estimate_peak_memory("gamg", 10 ** 6, 1) < budget.estimate_peak_memory("mumps", 10 ** 6, 1)
     said = budget.memory_check("gamg", 10 ** 7, None, available=24e9)
-    assert "needs about 30.0 GB" in said and "3.0 kB per particle" in said
+    assert "needs about 29.0 GB" in said and "2.9 kB per particle" in said
     assert budget.memory_check("gamg", 10 ** 4, None, available=24e9) == ""
     # a small run on a machine with 1 MB free, were each particle to take 10 MB
     monkeypatch.setattr(budget, "available_memory", lambda: 1e6)
