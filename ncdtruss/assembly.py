@@ -665,6 +665,7 @@ class BorderedMatrix:
             # rest's, the period's column, L's row (relayout), and assembles them in place
             relayout = getattr(pattern, "relayout", None)
             self._buf = np.zeros(int(indptr[-1])) if relayout is not None else None
+            self._relaid = len(self._buf) if relayout is not None else 0   # (values in the nest's layout)
             self._asplit = _SplitRows(indptr[: mu + 1], cols, lo, lo + mu, (u, u), comm, drop=ldof, buf=self._buf)
             A = self._asplit.mat
             self._acols = None
@@ -680,6 +681,7 @@ class BorderedMatrix:
             # of block A itself) first, then b's, c's and d's; the pattern writes them there
             # (relayout), so a Jacobian is assembled into the matrix with no value array beside
             self._buf, self._asplit = np.zeros(int(indptr[-1])), None
+            self._relaid = len(self._buf)
             self._adata = self._buf[: len(self._acols)]
             A = PETSc.Mat().createAIJWithArrays((u, u), csr=(self._aptr, self._acols, self._adata), comm=comm)
             perm = self._layout()
@@ -706,7 +708,7 @@ class BorderedMatrix:
         """Where each CSR slot of the Jacobian's rows goes in the nest's layout: A's
         entries in their order (under MPI the diagonal block's, then the rest's), then the
         period's column (b), then L's row."""
-        nnz, end, on_l = len(self._buf), self.end, self._bpos
+        nnz, end, on_l = self._relaid, self.end, self._bpos
         it = index_dtype(nnz + 1)
         perm = np.empty(nnz, it)
         if self._code is None:
@@ -730,7 +732,7 @@ class BorderedMatrix:
 
     def standard_values(self, data):
         """Values in the nest's layout as CSR values of the Jacobian's rows."""
-        return data if self._buf is None else data[self._layout()]
+        return data if not self._relaid else data[self._layout()]
 
     def split_is(self):
         """The nest's index sets of the particle unknowns and of L (this process's rows)."""
@@ -738,8 +740,9 @@ class BorderedMatrix:
         return rows[0], rows[1]
 
     def set_values(self, data: np.ndarray) -> None:
-        """Set the values (one process: in the nest's layout, as the problem's pattern
-        writes them; under MPI the CSR values of this process's rows)."""
+        """Set the values: in the nest's layout where the problem's pattern writes it (one
+        process, strips), else the CSR values of this process's rows. After :meth:`to_aij`
+        the nest's buffer is freed and the values go to the AIJ in CSR order."""
         if self._aij is not None:
             return self._aij.set_values(self.standard_values(data))
         A, b, c, d = self._blocks
@@ -786,7 +789,7 @@ class BorderedMatrix:
         self._nest.destroy()
         for m in self._blocks:
             m.destroy()
-        self._blocks, self._adata, self._asplit = [], None, None
+        self._blocks, self._adata, self._asplit, self._buf = [], None, None, None
 
     def destroy(self):
         if self._aij is not None:
