@@ -590,6 +590,11 @@ class PetscMatrix:
         self.mat = PETSc.Mat().createAIJWithArrays((n, n), csr=(self._indptr, self._indices, self._data), comm=comm)
         self.mat.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
 
+    def value_buffer(self):
+        """None: this matrix's values are written by :meth:`set_values` (the nest's, on
+        one process or strips, can be assembled in place: BorderedMatrix.value_buffer)."""
+        return None
+
     def set_values(self, data: np.ndarray) -> None:
         if self._data is not None:
             self._data[:] = data

@@ -131,13 +131,11 @@ def pairs_within(x: np.ndarray, period: float, radius: float):
         return e, e, e, np.zeros(0)
     i, j = np.minimum(a, b).astype(np.int64, copy=False), np.maximum(a, b).astype(np.int64, copy=False)
     del a, b
-    shift, d = np.empty(len(i), np.int64), np.empty(len(i))
-    for c0 in range(0, len(i), LENGTH_CHUNK):      # (by chunks: no vectors of every candidate at once)
+    shift = np.empty(len(i), np.int64)
+    for c0 in range(0, len(i), LENGTH_CHUNK):      # (by chunks: no gathers of every candidate at once)
         c1 = min(c0 + LENGTH_CHUNK, len(i))
-        ic, jc = i[c0:c1], j[c0:c1]
-        shift[c0:c1] = -np.rint((x[jc, 0] - x[ic, 0]) / period)
-        r = bond_vectors(x, period, ic, jc, shift[c0:c1])
-        np.hypot(r[:, 0], r[:, 1], out=d[c0:c1])
+        shift[c0:c1] = -np.rint((x[j[c0:c1], 0] - x[i[c0:c1], 0]) / period)
+    d = bond_lengths(x, period, i, j, shift)
     keep = d <= radius
     i, j, shift, d = i[keep], j[keep], shift[keep], d[keep]
     if len(i) == 0:

@@ -390,8 +390,7 @@ class NewtonSolver(KspSetup):
     def value_buffer(self):
         """The matrix's own value array a Jacobian may be assembled into in place (the
         nest on one process), or None."""
-        get = getattr(self.A, "value_buffer", None)
-        return get() if get is not None else None
+        return self.A.value_buffer()
 
     def checkpoint_jacobian(self):
         """(x, period, σ) where the Jacobian Newton keeps into the next increment was
