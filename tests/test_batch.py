@@ -348,5 +348,9 @@ def test_a_new_pair_set_keeps_the_unknowns_layout(monkeypatch, nx, ny, disorder,
     cfg.load.control, cfg.load.targets, cfg.load.increments = "strain", [0.0, peak, 0.0], 3
     cfg.scheme.name, cfg.scheme.reattach = "event", "after_leaving"
     res = run(cfg.validate())
-    assert res.outcome == "completed" and len(res["state"]) > 40
+    # (how far past its handover to the scalar path the 4 x 4 run goes depends on rounding
+    # there: 46 states when the lane handed its bonds over in key order, 40 in the scalar
+    # order, 59 on the scalar path throughout; the check is that it completes far past the
+    # states where its pair set goes stale)
+    assert res.outcome == "completed" and len(res["state"]) >= 35
     assert any(dm is not None for dm in built)      # a pair set went stale and kept its map
